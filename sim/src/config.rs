@@ -1,0 +1,327 @@
+//! Simulator settings that do not depend on the world: robot, LiDAR, episode rules and reward constants.
+//!
+//! Every section is optional in TOML; a missing key takes the default written once in the section's
+//! `Default` impl, an unknown key is rejected. [`EnvConfig::validate`] checks ranges and consistency.
+//!
+//! Where the paper gives no number, the default and its source are documented on the field.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError, invalid};
+
+/// All simulator settings. TOML layout: `[robot]`, `[lidar]`, `[episode]`, `[reward]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Robot body and velocity limits.
+    pub robot: RobotConfig,
+    /// The 2D LiDAR.
+    pub lidar: LidarConfig,
+    /// Control step and termination rules.
+    pub episode: EpisodeConfig,
+    /// Constants of the multilayer reward (paper equations 7-13).
+    pub reward: RewardConfig,
+}
+
+/// A TurtleBot3-burger-like differential-drive robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Radius of the circular footprint in m. 0.105 m: the circle circumscribing the burger's
+    /// 138 x 178 mm base around its LiDAR. Used for rendering, free-space checks and the overlap test;
+    /// collisions are declared earlier, at `episode.collision_distance`.
+    pub radius: f32,
+    /// Maximum linear velocity in m/s (paper section 4: 0.5).
+    pub v_max: f32,
+    /// Maximum angular velocity magnitude in rad/s (paper section 4: 2).
+    pub omega_max: f32,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            radius: 0.105,
+            v_max: 0.5,
+            omega_max: 2.0,
+        }
+    }
+}
+
+/// A 360-degree scanning LiDAR mounted at the robot's centre. Beam 0 looks forward, beams go
+/// counter-clockwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LidarConfig {
+    /// Number of beams over 360 degrees (TurtleBot3 LDS-01: 360).
+    pub beams: usize,
+    /// Minimum range in m; closer returns are clamped up to it (LDS-01: 0.12).
+    pub range_min: f32,
+    /// Maximum range in m; no return is reported as this value (LDS-01: 3.5).
+    pub range_max: f32,
+    /// Standard deviation of additive Gaussian range noise in m (0 = exact).
+    pub noise_std: f32,
+    /// Number of sectors in the observation; each sector reports the minimum of its beams.
+    /// 40, as the closest public peer (turtlebot3_drlnav) feeds 40 samples: 9 beams per sector at
+    /// 360 beams, so a 0.15 m cylinder at 3.5 m (4.9 degrees wide) always falls in some sector.
+    pub sectors: usize,
+}
+
+impl Default for LidarConfig {
+    fn default() -> Self {
+        Self {
+            beams: 360,
+            range_min: 0.12,
+            range_max: 3.5,
+            noise_std: 0.0,
+            sectors: 40,
+        }
+    }
+}
+
+/// Control step and the paper's termination rules.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Control step in s (one action per step).
+    pub dt: f32,
+    /// Longest distance in m that the robot or any obstacle may move within one physics sub-step;
+    /// a control step is split into as many sub-steps as needed. 0.05 m is well under the 0.26 m
+    /// diameter of the collision disk, so nothing tunnels through a thin wall.
+    pub max_substep_distance: f32,
+    /// Success when the goal is closer than this, in m (paper: 0.2).
+    pub goal_tolerance: f32,
+    /// Collision when the nearest obstacle surface is closer to the robot centre than this, in m
+    /// (paper: 0.13). Must be at least `robot.radius`.
+    pub collision_distance: f32,
+    /// Episode timeout in simulated seconds (paper: 50). A timeout is a truncation, not a termination.
+    pub timeout: f32,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            dt: 0.1,
+            max_substep_distance: 0.05,
+            goal_tolerance: 0.2,
+            collision_distance: 0.13,
+            timeout: 50.0,
+        }
+    }
+}
+
+impl EpisodeConfig {
+    /// Number of control steps before the timeout truncates the episode.
+    pub fn max_steps(&self) -> u32 {
+        // A tiny epsilon so that 50 / 0.1 gives 500, not 501.
+        ((self.timeout / self.dt) - 1e-9).ceil().max(1.0) as u32
+    }
+}
+
+/// Constants of the multilayer reward `R = R_term + R_yaw + R_gdis + R_odis + R_v + R_w + r`
+/// (paper equation 7). The paper prints the shape constants of equations 9-13 (kept here as the
+/// defaults) but none of `r_s`, `r_c`, `r_v`, `r`, `D` or `V`; those defaults are reasoned below.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// `r_s`, eq. 8: reward on success. +2500, as turtlebot3_drlnav (the closest public peer).
+    pub success: f32,
+    /// `r_c`, eq. 8: reward on collision. -2000, as turtlebot3_drlnav.
+    pub collision: f32,
+    /// Eq. 8: reward on timeout (paper: 0).
+    pub timeout: f32,
+    /// Eq. 9: `R_yaw = -yaw_coef * alpha^2` (paper: 1).
+    pub yaw_coef: f32,
+    /// Eq. 10: `R_gdis = far * (1 - d_g)` when `d_g > switch` (paper: 2).
+    pub goal_far_coef: f32,
+    /// Eq. 10: `R_gdis = near * (1 - d_g)` when `d_g <= switch` (paper: 4).
+    pub goal_near_coef: f32,
+    /// Eq. 10: distance in m where the goal-distance slope changes (paper: 1).
+    pub goal_switch_distance: f32,
+    /// `D`, eqs. 5 and 11: obstacle distance threshold in m. 0.35 m: 0.22 m of clearance beyond the
+    /// 0.13 m collision distance, i.e. 0.44 s at full speed, about the time a 0.5 m/s robot needs to
+    /// turn away (pi/2 at 2 rad/s is 0.79 s, half of that already clears a head-on course).
+    pub obstacle_threshold: f32,
+    /// Eq. 11: `R_odis = -near * (2D - d_t) / D` when `d_t < D` (paper: 10).
+    pub obstacle_near_coef: f32,
+    /// Eq. 11: `R_odis = -far * exp(-decay * d_t)` when `d_t >= D` (paper: 2).
+    pub obstacle_far_coef: f32,
+    /// Eq. 11: exponential decay rate per m (paper: 2).
+    pub obstacle_far_decay: f32,
+    /// `V`, eq. 12: desired linear velocity in m/s. 0.3: 60 % of the 0.5 m/s limit. The peer's 0.22 is
+    /// the burger's own top speed; with the paper's 0.5 limit, 0.3 still finishes a 4.5 m path
+    /// (the paper's Table 3 lengths) in 15 s, well inside the 50 s timeout.
+    pub desired_speed: f32,
+    /// Eq. 12: below this speed in m/s the robot counts as stopped or spinning in place (paper: 0.05).
+    pub slow_speed: f32,
+    /// `r_v`, eq. 12: fixed reward when `v <= slow_speed`. -10: worse than the worst moving penalty
+    /// `-(10 (V - v))^2` at v just above 0.05 (-6.25), so standing or spinning never pays.
+    pub slow_penalty: f32,
+    /// Eq. 12: `R_v = -(coef * (V - v))^2` when `v > slow_speed` (paper: 10).
+    pub speed_coef: f32,
+    /// Eq. 13: `R_w = -coef * omega^2` (paper: 0.5).
+    pub omega_coef: f32,
+    /// `r`, eq. 7: constant reward every step. -1, as turtlebot3_drlnav.
+    pub step: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            success: 2500.0,
+            collision: -2000.0,
+            timeout: 0.0,
+            yaw_coef: 1.0,
+            goal_far_coef: 2.0,
+            goal_near_coef: 4.0,
+            goal_switch_distance: 1.0,
+            obstacle_threshold: 0.35,
+            obstacle_near_coef: 10.0,
+            obstacle_far_coef: 2.0,
+            obstacle_far_decay: 2.0,
+            desired_speed: 0.3,
+            slow_speed: 0.05,
+            slow_penalty: -10.0,
+            speed_coef: 10.0,
+            omega_coef: 0.5,
+            step: -1.0,
+        }
+    }
+}
+
+fn check(origin: &str, ok: bool, field: &str, message: impl Into<String>) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(invalid(origin, field, message))
+    }
+}
+
+fn finite_positive(origin: &str, field: &str, value: f32) -> Result<()> {
+    check(
+        origin,
+        value.is_finite() && value > 0.0,
+        field,
+        format!("must be a positive number, got {value}"),
+    )
+}
+
+impl EnvConfig {
+    /// Parses a TOML document; `origin` names it in errors (a file path, say).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
+        let config: Self = toml::from_str(text).map_err(|e| SimError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Reads and validates a TOML file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Checks every value's range and their consistency; the error names the field.
+    pub fn validate(&self, origin: &str) -> Result<()> {
+        let r = &self.robot;
+        finite_positive(origin, "robot.radius", r.radius)?;
+        finite_positive(origin, "robot.v_max", r.v_max)?;
+        finite_positive(origin, "robot.omega_max", r.omega_max)?;
+
+        let l = &self.lidar;
+        check(
+            origin,
+            l.beams >= 1 && l.beams <= 100_000,
+            "lidar.beams",
+            format!("must be in 1..=100000, got {}", l.beams),
+        )?;
+        check(
+            origin,
+            l.range_min.is_finite() && l.range_min >= 0.0,
+            "lidar.range_min",
+            "must be >= 0",
+        )?;
+        finite_positive(origin, "lidar.range_max", l.range_max)?;
+        check(
+            origin,
+            l.range_max > l.range_min,
+            "lidar.range_max",
+            "must be greater than lidar.range_min",
+        )?;
+        check(
+            origin,
+            l.noise_std.is_finite() && l.noise_std >= 0.0,
+            "lidar.noise_std",
+            "must be >= 0",
+        )?;
+        check(
+            origin,
+            l.sectors >= 1 && l.sectors <= l.beams,
+            "lidar.sectors",
+            format!(
+                "must be in 1..=lidar.beams ({}), got {}",
+                l.beams, l.sectors
+            ),
+        )?;
+
+        let e = &self.episode;
+        finite_positive(origin, "episode.dt", e.dt)?;
+        finite_positive(
+            origin,
+            "episode.max_substep_distance",
+            e.max_substep_distance,
+        )?;
+        finite_positive(origin, "episode.goal_tolerance", e.goal_tolerance)?;
+        finite_positive(origin, "episode.collision_distance", e.collision_distance)?;
+        check(
+            origin,
+            e.collision_distance >= r.radius,
+            "episode.collision_distance",
+            format!(
+                "must be at least robot.radius ({}), got {}",
+                r.radius, e.collision_distance
+            ),
+        )?;
+        finite_positive(origin, "episode.timeout", e.timeout)?;
+        check(
+            origin,
+            e.timeout >= e.dt,
+            "episode.timeout",
+            "must be at least one control step (episode.dt)",
+        )?;
+
+        let w = &self.reward;
+        let fields = [
+            ("reward.success", w.success),
+            ("reward.collision", w.collision),
+            ("reward.timeout", w.timeout),
+            ("reward.yaw_coef", w.yaw_coef),
+            ("reward.goal_far_coef", w.goal_far_coef),
+            ("reward.goal_near_coef", w.goal_near_coef),
+            ("reward.goal_switch_distance", w.goal_switch_distance),
+            ("reward.obstacle_near_coef", w.obstacle_near_coef),
+            ("reward.obstacle_far_coef", w.obstacle_far_coef),
+            ("reward.obstacle_far_decay", w.obstacle_far_decay),
+            ("reward.desired_speed", w.desired_speed),
+            ("reward.slow_speed", w.slow_speed),
+            ("reward.slow_penalty", w.slow_penalty),
+            ("reward.speed_coef", w.speed_coef),
+            ("reward.omega_coef", w.omega_coef),
+            ("reward.step", w.step),
+        ];
+        for (field, value) in fields {
+            check(
+                origin,
+                value.is_finite(),
+                field,
+                format!("must be finite, got {value}"),
+            )?;
+        }
+        finite_positive(origin, "reward.obstacle_threshold", w.obstacle_threshold)?;
+        Ok(())
+    }
+}
