@@ -89,7 +89,10 @@ fn scan_only(scenario: &Arc<Scenario>, config: &Arc<EnvConfig>, seconds: f64) ->
                 rng.random_range(-a.half_width + 0.3..a.half_width - 0.3),
                 rng.random_range(-a.half_height + 0.3..a.half_height - 0.3),
             );
-            (p, rng.random_range(-3.14..3.14))
+            (
+                p,
+                rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+            )
         })
         .collect();
     let mut i = 0;

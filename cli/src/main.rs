@@ -4,11 +4,15 @@
 //! - `main.rs`: argument parsing and dispatch (thin).
 //! - `episodes.rs`: run episodes of a scenario with a built-in policy; PNG + JSON lines.
 //! - `render.rs`: PNG rendering of arena, obstacles, trajectories and LiDAR rays.
-//! - `bench.rs`: simulator throughput benchmark, written to `results/sim-bench.md`.
+//! - `bench.rs`: simulator and learner throughput benchmarks, written under `results/`.
+//! - `train.rs`: training runs with progress, Ctrl-C and learning curves.
+//! - `eval.rs`: evaluation on the test environments and the paper's tables.
 
 mod bench;
 mod episodes;
+mod eval;
 mod render;
+mod train;
 
 use std::path::PathBuf;
 
@@ -77,6 +81,17 @@ enum Command {
     DefaultConfig,
     /// Benchmarks the simulator and writes a Markdown report.
     Bench(bench::BenchArgs),
+    /// Trains a policy (ACR-TD3, TD3, DDPG or SAC) in one process.
+    Train(train::TrainArgs),
+    /// Evaluates a policy file on the test environments (100 episodes x 3 repeats by default).
+    Eval(eval::EvalArgs),
+    /// Builds paper Tables 2 and 3 from several `eval` outputs.
+    Report(eval::ReportArgs),
+    /// Renders the learning curves of a run directory to curves.png.
+    Curves {
+        /// Run directory (holds metrics.jsonl).
+        run: PathBuf,
+    },
 }
 
 fn parse_pose(s: &str) -> Result<acrnav_sim::Pose, String> {
@@ -140,5 +155,13 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => bench::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
+        Command::Report(args) => eval::report(&args),
+        Command::Curves { run } => train::plot_curves(
+            &run.join("metrics.jsonl"),
+            &run.join("curves.png"),
+            &run.display().to_string(),
+        ),
     }
 }

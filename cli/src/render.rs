@@ -31,7 +31,7 @@ pub struct Scan {
 }
 
 /// Registers a system TrueType font for captions once; without one, images have no text.
-fn font_available() -> bool {
+pub fn font_available() -> bool {
     static FONT: OnceLock<bool> = OnceLock::new();
     *FONT.get_or_init(|| {
         let candidates = [

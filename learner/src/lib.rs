@@ -1,9 +1,28 @@
-//! `acrnav-learner`: the learning side of acrnav on libtorch through `tch`.
-//!
-//! This crate will hold ACR-TD3, TD3, DDPG and SAC. For now it holds the network building block
-//! and the squashing of actions into the robot's velocity limits.
+//! `acrnav-learner`: ACR-TD3 and its baselines (DDPG, TD3, SAC) on libtorch through `tch`,
+//! free of any transport so that services can wrap it.
 //!
 //! # Layout
-//! - [`net`]: multilayer perceptrons and the deterministic actor head.
+//! - [`config`]: hyperparameters (TOML), paper Table 1 as defaults.
+//! - [`net`]: MLP, deterministic actor, critic, squashed Gaussian actor.
+//! - [`acr`]: the action-constrained regulariser, equations 3-6.
+//! - [`adam`]: Adam with checkpointable state.
+//! - [`agent`]: the four algorithms' updates, checkpoints.
+//! - [`policy`]: the inference policy file and its loader.
+//! - [`eval`]: deterministic evaluation, spin detection.
+//! - [`train`]: the in-process training loop, run directories, resume.
 
+pub mod acr;
+pub mod adam;
+pub mod agent;
+pub mod config;
+pub mod error;
+pub mod eval;
 pub mod net;
+pub mod policy;
+pub mod train;
+
+pub use acr::ObsLayout;
+pub use agent::{Agent, TensorBatch, UpdateStats};
+pub use config::{AgentConfig, Algo};
+pub use error::LearnerError;
+pub use policy::PolicyNet;

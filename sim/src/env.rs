@@ -222,7 +222,7 @@ impl NavEnv {
         self.refresh_shapes();
         let yaw = match self.scenario.start.yaw {
             Some(y) => wrap_angle(y),
-            None => self.rng.random_range(-PI..PI),
+            None => wrap_angle(self.rng.random_range(-PI..PI)),
         };
         self.pose = Pose {
             x: start.x,

@@ -104,8 +104,8 @@ impl Shape {
         }
     }
 
-    fn to_local(&self, p: Point2<Real>) -> Point2<Real> {
-        match *self {
+    fn to_local(self, p: Point2<Real>) -> Point2<Real> {
+        match self {
             Shape::Circle { center, .. } => Point2::from(p - center),
             Shape::Box { center, angle, .. } => {
                 let (s, c) = angle.sin_cos();
@@ -125,8 +125,8 @@ impl Shape {
         }
     }
 
-    fn to_world(&self, p: Point2<Real>) -> Point2<Real> {
-        match *self {
+    fn to_world(self, p: Point2<Real>) -> Point2<Real> {
+        match self {
             Shape::Circle { center, .. } => center + p.coords,
             Shape::Box { center, angle, .. } => {
                 let (s, c) = angle.sin_cos();

@@ -13,6 +13,7 @@
 //! - [`reward`]: equations 7-13, each term apart.
 //! - [`env`]: [`NavEnv`], one episode at a time; [`vec_env`]: [`VecEnv`], N with auto-reset.
 //! - [`policy`]: a random and a goal-seeking reference policy.
+//! - [`analysis`]: path length and the spin-in-place detector.
 //!
 //! # Example
 //! ```
@@ -25,6 +26,7 @@
 //! assert!(!step.terminated || step.info.outcome != acrnav_sim::Outcome::Running);
 //! ```
 
+pub mod analysis;
 pub mod config;
 pub mod env;
 pub mod error;

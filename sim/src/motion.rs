@@ -171,11 +171,10 @@ impl Mover {
         if let Kind::Walk {
             heading, turn_std, ..
         } = &mut self.kind
+            && *turn_std > 0.0
         {
-            if *turn_std > 0.0 {
-                let n: Real = rng.sample(rand_distr::StandardNormal);
-                *heading += *turn_std * dt.sqrt() * n;
-            }
+            let n: Real = rng.sample(rand_distr::StandardNormal);
+            *heading += *turn_std * dt.sqrt() * n;
         }
     }
 

@@ -467,7 +467,7 @@ impl Scenario {
                 if !(min_distance >= 0.0 && min_distance.is_finite()) {
                     return Err(c.err("goals.min_distance", "must be >= 0"));
                 }
-                if !(max_distance > min_distance) {
+                if max_distance.is_nan() || max_distance <= min_distance {
                     return Err(c.err(
                         "goals.max_distance",
                         "must be greater than goals.min_distance",
@@ -573,10 +573,10 @@ impl Scenario {
                     if start.is_none() && !d.random_phase {
                         return Err(c.err(f("start"), "missing, required for motion = \"random_walk\" unless random_phase = true"));
                     }
-                    if let Some(s) = start {
-                        if !(s.x >= min.x && s.x <= max.x && s.y >= min.y && s.y <= max.y) {
-                            return Err(c.err(f("start"), "must lie inside the region"));
-                        }
+                    if let Some(s) = start
+                        && !(s.x >= min.x && s.x <= max.x && s.y >= min.y && s.y <= max.y)
+                    {
+                        return Err(c.err(f("start"), "must lie inside the region"));
                     }
                     Motion::RandomWalk {
                         min,

@@ -15,6 +15,20 @@ use crate::error::{Result, SimError};
 use crate::geometry::Real;
 use crate::scenario::Scenario;
 
+/// One environment's share of a batch step, as the zipped iterators hand it over:
+/// environment, its action, observation row, final-observation row, (reward, (terminated,
+/// truncated)), info.
+type Slot<'a> = (
+    (
+        (
+            ((&'a mut NavEnv, &'a [Real]), &'a mut [Real]),
+            &'a mut [Real],
+        ),
+        (&'a mut Real, (&'a mut bool, &'a mut bool)),
+    ),
+    &'a mut StepInfo,
+);
+
 /// A batch of environments.
 #[derive(Debug)]
 pub struct VecEnv {
@@ -38,6 +52,10 @@ pub struct VecEnv {
 impl VecEnv {
     /// `n` environments of one scenario; environment `i` is seeded from `(seed, i)`.
     /// `parallel` steps them on the rayon thread pool.
+    #[allow(
+        clippy::needless_pass_by_value,
+        reason = "owned Arcs, as NavEnv::new takes them; callers hand theirs over"
+    )]
     pub fn new(
         scenario: Arc<Scenario>,
         config: Arc<EnvConfig>,
@@ -109,14 +127,7 @@ impl VecEnv {
             )));
         }
         let dim = self.obs_dim;
-        let work = |(((((env, a), obs), fin), (r, (te, tr))), info): (
-            (
-                (((&mut NavEnv, &[Real]), &mut [Real]), &mut [Real]),
-                (&mut Real, (&mut bool, &mut bool)),
-            ),
-            &mut StepInfo,
-        )|
-         -> Result<()> {
+        let work = |(((((env, a), obs), fin), (r, (te, tr))), info): Slot<'_>| -> Result<()> {
             let step = env.step(Action {
                 v: a[0],
                 omega: a[1],

@@ -1,0 +1,657 @@
+//! One agent type for the four algorithms: DDPG, TD3 and ACR-TD3 share the deterministic
+//! actor-critic update (flags: twin critics, target smoothing, delay, regulariser); SAC has its own.
+//!
+//! All randomness (exploration, target smoothing, SAC's reparameterisation) is drawn from one
+//! Rust ChaCha8 generator whose position is checkpointed, so a resumed run continues bit for bit.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::nn::VarStore;
+use tch::{Device, Kind, Tensor};
+
+use crate::acr::{ObsLayout, acr_terms};
+use crate::adam::Adam;
+use crate::config::{AgentConfig, Algo};
+use crate::error::LearnerError;
+use crate::net::{Actor, Critic, GaussianActor};
+
+/// Action dimension: (v, omega).
+pub const ACT_DIM: usize = 2;
+
+/// A training batch as tensors (see `acrnav_replay::Batch`).
+#[derive(Debug)]
+pub struct TensorBatch {
+    /// `[n, obs_dim]`.
+    pub obs: Tensor,
+    /// `[n, 2]`, tanh units.
+    pub actions: Tensor,
+    /// `[n, 1]`, unscaled rewards.
+    pub rewards: Tensor,
+    /// `[n, obs_dim]`.
+    pub next_obs: Tensor,
+    /// `[n, 1]`, 1.0 where the episode reached a terminal state (no bootstrap).
+    pub terminated: Tensor,
+}
+
+impl TensorBatch {
+    /// From flat row-major slices; checks lengths.
+    pub fn from_slices(
+        obs: &[f32],
+        actions: &[f32],
+        rewards: &[f32],
+        next_obs: &[f32],
+        terminated: &[f32],
+        obs_dim: usize,
+    ) -> Result<Self, LearnerError> {
+        let n = rewards.len();
+        if n == 0
+            || obs.len() != n * obs_dim
+            || next_obs.len() != n * obs_dim
+            || actions.len() != n * ACT_DIM
+            || terminated.len() != n
+        {
+            return Err(LearnerError::Input(format!(
+                "batch of {n}: obs {}, next_obs {} (expected {}), actions {} (expected {}), terminated {}",
+                obs.len(),
+                next_obs.len(),
+                n * obs_dim,
+                actions.len(),
+                n * ACT_DIM,
+                terminated.len()
+            )));
+        }
+        let (n, d) = (n as i64, obs_dim as i64);
+        Ok(Self {
+            obs: Tensor::from_slice(obs).view([n, d]),
+            actions: Tensor::from_slice(actions).view([n, ACT_DIM as i64]),
+            rewards: Tensor::from_slice(rewards).view([n, 1]),
+            next_obs: Tensor::from_slice(next_obs).view([n, d]),
+            terminated: Tensor::from_slice(terminated).view([n, 1]),
+        })
+    }
+}
+
+/// What one update measured. Actor fields are `None` on critic-only (delayed) updates.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct UpdateStats {
+    /// Critic loss (sum over critics of the mean squared TD error).
+    pub critic_loss: f64,
+    /// Mean Q1 on the batch.
+    pub q_mean: f64,
+    /// Mean TD target.
+    pub target_mean: f64,
+    /// Actor loss including the regulariser.
+    pub actor_loss: Option<f64>,
+    /// `-E[Q1(s, pi(s))]` part of the actor loss (equation 1).
+    pub actor_q_loss: Option<f64>,
+    /// ACR smoothing loss `L_sm`.
+    pub acr_smooth: Option<f64>,
+    /// ACR obstacle loss `L_sa`.
+    pub acr_obstacle: Option<f64>,
+    /// ACR boundary loss `L_ac`.
+    pub acr_boundary: Option<f64>,
+    /// SAC temperature.
+    pub alpha: Option<f64>,
+    /// SAC policy entropy estimate `-E[log pi]`.
+    pub entropy: Option<f64>,
+}
+
+#[derive(Debug)]
+enum Policy {
+    Deterministic {
+        actor: Actor,
+        target: Actor,
+        target_vs: VarStore,
+    },
+    Gaussian {
+        actor: GaussianActor,
+        log_alpha: Tensor,
+        alpha_opt: Adam,
+        target_entropy: f64,
+    },
+}
+
+/// Counters and generator position, saved next to the tensors.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct AgentState {
+    algo: Algo,
+    config: AgentConfig,
+    layout: ObsLayout,
+    updates: u64,
+    actor_steps: i64,
+    critic_steps: i64,
+    alpha_steps: i64,
+    rng_seed: [u8; 32],
+    rng_stream: u64,
+    rng_word_pos: String,
+}
+
+/// An agent: networks, targets, optimisers and the noise generator.
+#[derive(Debug)]
+pub struct Agent {
+    algo: Algo,
+    cfg: AgentConfig,
+    layout: ObsLayout,
+    actor_vs: VarStore,
+    critic_vs: VarStore,
+    target_critic_vs: VarStore,
+    policy: Policy,
+    q1: Critic,
+    q2: Option<Critic>,
+    tq1: Critic,
+    tq2: Option<Critic>,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    rng: ChaCha8Rng,
+    updates: u64,
+}
+
+fn named(vs: &VarStore) -> Vec<(String, Tensor)> {
+    let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+fn copy_vs(dst: &mut VarStore, src: &VarStore) -> Result<(), LearnerError> {
+    dst.copy(src)?;
+    Ok(())
+}
+
+fn soft_update(target: &VarStore, source: &VarStore, tau: f64) {
+    let src = source.variables();
+    tch::no_grad(|| {
+        for (name, mut t) in target.variables() {
+            let s = &src[&name];
+            let _ = t.lerp_(s, tau);
+        }
+    });
+}
+
+/// Standard normal noise of `shape` from a Rust generator.
+pub fn randn(rng: &mut impl Rng, shape: [i64; 2]) -> Tensor {
+    let n = (shape[0] * shape[1]) as usize;
+    let data: Vec<f32> = (0..n)
+        .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
+        .collect();
+    Tensor::from_slice(&data).view(shape)
+}
+
+fn scalar(t: &Tensor) -> f64 {
+    t.double_value(&[])
+}
+
+impl Agent {
+    /// A freshly initialised agent; `seed` seeds both libtorch's initialisation and the noise generator.
+    pub fn new(
+        algo: Algo,
+        cfg: AgentConfig,
+        layout: ObsLayout,
+        seed: u64,
+    ) -> Result<Self, LearnerError> {
+        cfg.validate()?;
+        tch::manual_seed(seed as i64);
+        let obs_dim = layout.obs_dim() as i64;
+        let act = ACT_DIM as i64;
+        let h = cfg.hidden.clone();
+        let actor_vs = VarStore::new(Device::Cpu);
+        let critic_vs = VarStore::new(Device::Cpu);
+        let mut target_critic_vs = VarStore::new(Device::Cpu);
+        let twin = algo != Algo::Ddpg;
+        let q1 = Critic::new(&(critic_vs.root() / "q1"), obs_dim, &h, act);
+        let q2 = twin.then(|| Critic::new(&(critic_vs.root() / "q2"), obs_dim, &h, act));
+        let tq1 = Critic::new(&(target_critic_vs.root() / "q1"), obs_dim, &h, act);
+        let tq2 = twin.then(|| Critic::new(&(target_critic_vs.root() / "q2"), obs_dim, &h, act));
+        copy_vs(&mut target_critic_vs, &critic_vs)?;
+        let policy = if algo == Algo::Sac {
+            let actor = GaussianActor::new(&(actor_vs.root() / "pi"), obs_dim, &h, act);
+            let log_alpha =
+                Tensor::from_slice(&[cfg.sac.init_alpha.ln() as f32]).set_requires_grad(true);
+            let alpha_opt = Adam::new(
+                vec![("log_alpha".into(), log_alpha.shallow_clone())],
+                cfg.sac.alpha_lr,
+            );
+            let target_entropy = cfg.sac.target_entropy.unwrap_or(-(ACT_DIM as f64));
+            Policy::Gaussian {
+                actor,
+                log_alpha,
+                alpha_opt,
+                target_entropy,
+            }
+        } else {
+            let actor = Actor::new(&(actor_vs.root() / "pi"), obs_dim, &h, act);
+            let mut target_vs = VarStore::new(Device::Cpu);
+            let target = Actor::new(&(target_vs.root() / "pi"), obs_dim, &h, act);
+            copy_vs(&mut target_vs, &actor_vs)?;
+            Policy::Deterministic {
+                actor,
+                target,
+                target_vs,
+            }
+        };
+        let actor_opt = Adam::new(named(&actor_vs), cfg.actor_lr);
+        let critic_opt = Adam::new(named(&critic_vs), cfg.critic_lr);
+        Ok(Self {
+            algo,
+            layout,
+            actor_vs,
+            critic_vs,
+            target_critic_vs,
+            policy,
+            q1,
+            q2,
+            tq1,
+            tq2,
+            actor_opt,
+            critic_opt,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xA5A5_5A5A_F00D_BEEF),
+            updates: 0,
+            cfg,
+        })
+    }
+
+    /// The algorithm.
+    pub fn algo(&self) -> Algo {
+        self.algo
+    }
+
+    /// Hyperparameters.
+    pub fn config(&self) -> &AgentConfig {
+        &self.cfg
+    }
+
+    /// Observation layout.
+    pub fn layout(&self) -> &ObsLayout {
+        &self.layout
+    }
+
+    /// Updates applied so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Actor parameters (for tests and weight publishing), sorted by name.
+    pub fn actor_parameters(&self) -> Vec<(String, Tensor)> {
+        named(&self.actor_vs)
+    }
+
+    /// Critic parameters, sorted by name.
+    pub fn critic_parameters(&self) -> Vec<(String, Tensor)> {
+        named(&self.critic_vs)
+    }
+
+    /// Target critic parameters, sorted by name.
+    pub fn target_critic_parameters(&self) -> Vec<(String, Tensor)> {
+        named(&self.target_critic_vs)
+    }
+
+    /// Target actor parameters (deterministic algorithms), sorted by name.
+    pub fn target_actor_parameters(&self) -> Vec<(String, Tensor)> {
+        match &self.policy {
+            Policy::Deterministic { target_vs, .. } => named(target_vs),
+            Policy::Gaussian { .. } => Vec::new(),
+        }
+    }
+
+    /// Actions in [-1, 1] for `n` observations (row-major `obs`); with `explore`, Gaussian noise
+    /// (deterministic algorithms) or a policy sample (SAC), else the deterministic action.
+    pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<Vec<f32>, LearnerError> {
+        let d = self.layout.obs_dim();
+        if obs.is_empty() || !obs.len().is_multiple_of(d) {
+            return Err(LearnerError::Input(format!(
+                "observation length {} is not a multiple of {d}",
+                obs.len()
+            )));
+        }
+        let n = (obs.len() / d) as i64;
+        let x = Tensor::from_slice(obs).view([n, d as i64]);
+        let a = tch::no_grad(|| match &self.policy {
+            Policy::Deterministic { actor, .. } => {
+                let a = actor.forward(&x);
+                if explore && self.cfg.exploration_noise > 0.0 {
+                    (a + randn(&mut self.rng, [n, ACT_DIM as i64]) * self.cfg.exploration_noise)
+                        .clamp(-1.0, 1.0)
+                } else {
+                    a
+                }
+            }
+            Policy::Gaussian { actor, .. } => {
+                if explore {
+                    actor
+                        .sample(&x, &randn(&mut self.rng, [n, ACT_DIM as i64]))
+                        .0
+                } else {
+                    actor.mode(&x)
+                }
+            }
+        });
+        Ok(Vec::<f32>::try_from(a.flatten(0, -1))?)
+    }
+
+    /// One gradient update on `batch`.
+    pub fn update(&mut self, batch: &TensorBatch) -> UpdateStats {
+        self.updates += 1;
+        match self.algo {
+            Algo::Sac => self.update_sac(batch),
+            _ => self.update_deterministic(batch),
+        }
+    }
+
+    fn critic_step(&mut self, batch: &TensorBatch, target: &Tensor) -> UpdateStats {
+        let q1 = self.q1.forward(&batch.obs, &batch.actions);
+        let mut loss = (&q1 - target).square().mean(Kind::Float);
+        if let Some(q2) = &self.q2 {
+            loss += (q2.forward(&batch.obs, &batch.actions) - target)
+                .square()
+                .mean(Kind::Float);
+        }
+        self.critic_opt.zero_grad();
+        loss.backward();
+        self.critic_opt.step();
+        UpdateStats {
+            critic_loss: scalar(&loss),
+            q_mean: scalar(&q1.mean(Kind::Float)),
+            target_mean: scalar(&target.mean(Kind::Float)),
+            ..UpdateStats::default()
+        }
+    }
+
+    fn set_critic_grad(&self, on: bool) {
+        for (_, p) in named(&self.critic_vs) {
+            let _ = p.set_requires_grad(on);
+        }
+    }
+
+    fn update_deterministic(&mut self, batch: &TensorBatch) -> UpdateStats {
+        let cfg = &self.cfg;
+        let (gamma, scale, tau) = (cfg.gamma, cfg.reward_scale, cfg.tau);
+        let smoothing = self.algo != Algo::Ddpg;
+        let delay = if self.algo == Algo::Ddpg {
+            1
+        } else {
+            u64::from(cfg.policy_delay)
+        };
+        let (noise_std, noise_clip) = (cfg.target_noise, cfg.target_noise_clip);
+        let n = batch.rewards.size()[0];
+        let Policy::Deterministic { target, .. } = &self.policy else {
+            unreachable!("deterministic policy")
+        };
+        let noise = (smoothing && noise_std > 0.0).then(|| {
+            (randn(&mut self.rng, [n, ACT_DIM as i64]) * noise_std).clamp(-noise_clip, noise_clip)
+        });
+        let target_q = tch::no_grad(|| {
+            let mut next_a = target.forward(&batch.next_obs);
+            if let Some(noise) = &noise {
+                next_a = (next_a + noise).clamp(-1.0, 1.0);
+            }
+            let mut q = self.tq1.forward(&batch.next_obs, &next_a);
+            if let Some(tq2) = &self.tq2 {
+                q = q.minimum(&tq2.forward(&batch.next_obs, &next_a));
+            }
+            &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * q
+        });
+        let mut stats = self.critic_step(batch, &target_q);
+        if !self.updates.is_multiple_of(delay) {
+            return stats;
+        }
+        let Policy::Deterministic {
+            actor, target_vs, ..
+        } = &self.policy
+        else {
+            unreachable!("deterministic policy")
+        };
+        self.set_critic_grad(false);
+        let a = actor.forward(&batch.obs);
+        let q_loss = -self.q1.forward(&batch.obs, &a).mean(Kind::Float);
+        let mut loss = q_loss.shallow_clone();
+        if self.algo == Algo::AcrTd3 {
+            let terms = acr_terms(&batch.obs, &a, &self.layout, &self.cfg.acr);
+            loss += &terms.total;
+            stats.acr_smooth = Some(scalar(&terms.smooth));
+            stats.acr_obstacle = Some(scalar(&terms.obstacle));
+            stats.acr_boundary = Some(scalar(&terms.boundary));
+        }
+        self.actor_opt.zero_grad();
+        loss.backward();
+        self.actor_opt.step();
+        self.set_critic_grad(true);
+        stats.actor_loss = Some(scalar(&loss));
+        stats.actor_q_loss = Some(scalar(&q_loss));
+        soft_update(target_vs, &self.actor_vs, tau);
+        soft_update(&self.target_critic_vs, &self.critic_vs, tau);
+        stats
+    }
+
+    fn update_sac(&mut self, batch: &TensorBatch) -> UpdateStats {
+        let (gamma, scale, tau) = (self.cfg.gamma, self.cfg.reward_scale, self.cfg.tau);
+        let n = batch.rewards.size()[0];
+        let eps_next = randn(&mut self.rng, [n, ACT_DIM as i64]);
+        let eps = randn(&mut self.rng, [n, ACT_DIM as i64]);
+        let Policy::Gaussian {
+            actor, log_alpha, ..
+        } = &self.policy
+        else {
+            unreachable!("gaussian policy")
+        };
+        let alpha = log_alpha.exp().detach();
+        let target_q = tch::no_grad(|| {
+            let (na, nlogp) = actor.sample(&batch.next_obs, &eps_next);
+            let mut q = self.tq1.forward(&batch.next_obs, &na);
+            if let Some(tq2) = &self.tq2 {
+                q = q.minimum(&tq2.forward(&batch.next_obs, &na));
+            }
+            &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * (q - &alpha * nlogp)
+        });
+        let mut stats = self.critic_step(batch, &target_q);
+
+        let Policy::Gaussian {
+            actor,
+            log_alpha,
+            alpha_opt,
+            target_entropy,
+        } = &mut self.policy
+        else {
+            unreachable!("gaussian policy")
+        };
+        for (_, p) in named(&self.critic_vs) {
+            let _ = p.set_requires_grad(false);
+        }
+        let (a, logp) = actor.sample(&batch.obs, &eps);
+        let mut q = self.q1.forward(&batch.obs, &a);
+        if let Some(q2) = &self.q2 {
+            q = q.minimum(&q2.forward(&batch.obs, &a));
+        }
+        let loss = (&alpha * &logp - q).mean(Kind::Float);
+        self.actor_opt.zero_grad();
+        loss.backward();
+        self.actor_opt.step();
+        for (_, p) in named(&self.critic_vs) {
+            let _ = p.set_requires_grad(true);
+        }
+        let logp = logp.detach();
+        let alpha_loss = -(&*log_alpha * (&logp + *target_entropy)).mean(Kind::Float);
+        alpha_opt.zero_grad();
+        alpha_loss.backward();
+        alpha_opt.step();
+        stats.actor_loss = Some(scalar(&loss));
+        stats.alpha = Some(scalar(&log_alpha.exp()));
+        stats.entropy = Some(-scalar(&logp.mean(Kind::Float)));
+        soft_update(&self.target_critic_vs, &self.critic_vs, tau);
+        stats
+    }
+
+    /// Current SAC temperature (`None` for the deterministic algorithms).
+    pub fn alpha(&self) -> Option<f64> {
+        match &self.policy {
+            Policy::Gaussian { log_alpha, .. } => Some(scalar(&log_alpha.exp())),
+            Policy::Deterministic { .. } => None,
+        }
+    }
+
+    /// Writes `agent.safetensors` (every network, target and optimiser moment) and `agent.json`
+    /// (hyperparameters, counters, generator position) into `dir`, each through a temporary file
+    /// renamed into place.
+    pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
+        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let mut tensors: Vec<(String, Tensor)> = Vec::new();
+        fn prefixed(
+            p: &'static str,
+            v: Vec<(String, Tensor)>,
+        ) -> impl Iterator<Item = (String, Tensor)> {
+            v.into_iter().map(move |(n, t)| (format!("{p}{n}"), t))
+        }
+        tensors.extend(prefixed("actor.", named(&self.actor_vs)));
+        tensors.extend(prefixed("critic.", named(&self.critic_vs)));
+        tensors.extend(prefixed("target_critic.", named(&self.target_critic_vs)));
+        let (actor_state, actor_steps) = self.actor_opt.state("opt.actor.");
+        let (critic_state, critic_steps) = self.critic_opt.state("opt.critic.");
+        tensors.extend(actor_state);
+        tensors.extend(critic_state);
+        let mut alpha_steps = 0;
+        match &self.policy {
+            Policy::Deterministic { target_vs, .. } => {
+                tensors.extend(prefixed("target_actor.", named(target_vs)))
+            }
+            Policy::Gaussian {
+                log_alpha,
+                alpha_opt,
+                ..
+            } => {
+                tensors.push(("log_alpha".into(), log_alpha.detach()));
+                let (s, steps) = alpha_opt.state("opt.alpha.");
+                tensors.extend(s);
+                alpha_steps = steps;
+            }
+        }
+        let weights = dir.join("agent.safetensors");
+        let tmp = dir.join("agent.safetensors.tmp");
+        Tensor::write_safetensors(&tensors, &tmp)?;
+        std::fs::rename(&tmp, &weights).map_err(|source| LearnerError::Io {
+            path: weights.display().to_string(),
+            source,
+        })?;
+        let state = AgentState {
+            algo: self.algo,
+            config: self.cfg.clone(),
+            layout: self.layout,
+            updates: self.updates,
+            actor_steps,
+            critic_steps,
+            alpha_steps,
+            rng_seed: self.rng.get_seed(),
+            rng_stream: self.rng.get_stream(),
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+        };
+        let json = serde_json::to_string_pretty(&state).expect("agent state serialises");
+        write_atomic(&dir.join("agent.json"), json.as_bytes())
+    }
+
+    /// Restores an agent written by [`Agent::save`].
+    pub fn load(dir: &Path) -> Result<Self, LearnerError> {
+        let json_path = dir.join("agent.json");
+        let text = std::fs::read_to_string(&json_path).map_err(|source| LearnerError::Io {
+            path: json_path.display().to_string(),
+            source,
+        })?;
+        let ck = |message: String| LearnerError::Checkpoint {
+            path: json_path.display().to_string(),
+            message,
+        };
+        let state: AgentState = serde_json::from_str(&text).map_err(|e| ck(e.to_string()))?;
+        let mut agent = Agent::new(state.algo, state.config.clone(), state.layout, 0)?;
+        let weights = dir.join("agent.safetensors");
+        let tensors: HashMap<String, Tensor> = Tensor::read_safetensors(&weights)
+            .map_err(|e| LearnerError::Checkpoint {
+                path: weights.display().to_string(),
+                message: e.to_string(),
+            })?
+            .into_iter()
+            .collect();
+        let wk = |message: String| LearnerError::Checkpoint {
+            path: weights.display().to_string(),
+            message,
+        };
+        let get = |k: &str| tensors.get(k).map(Tensor::shallow_clone);
+        let fill = |prefix: &str, vs: &VarStore| -> Result<(), LearnerError> {
+            for (name, mut t) in named(vs) {
+                let key = format!("{prefix}{name}");
+                let src = get(&key).ok_or_else(|| wk(format!("missing tensor `{key}`")))?;
+                if src.size() != t.size() {
+                    return Err(wk(format!(
+                        "tensor `{key}` has shape {:?}, expected {:?}",
+                        src.size(),
+                        t.size()
+                    )));
+                }
+                tch::no_grad(|| t.copy_(&src));
+            }
+            Ok(())
+        };
+        fill("actor.", &agent.actor_vs)?;
+        fill("critic.", &agent.critic_vs)?;
+        fill("target_critic.", &agent.target_critic_vs)?;
+        agent
+            .actor_opt
+            .restore("opt.actor.", state.actor_steps, &get)
+            .map_err(wk)?;
+        agent
+            .critic_opt
+            .restore("opt.critic.", state.critic_steps, &get)
+            .map_err(wk)?;
+        match &mut agent.policy {
+            Policy::Deterministic { target_vs, .. } => fill("target_actor.", target_vs)?,
+            Policy::Gaussian {
+                log_alpha,
+                alpha_opt,
+                ..
+            } => {
+                let la = get("log_alpha").ok_or_else(|| wk("missing tensor `log_alpha`".into()))?;
+                tch::no_grad(|| log_alpha.copy_(&la));
+                alpha_opt
+                    .restore("opt.alpha.", state.alpha_steps, &get)
+                    .map_err(wk)?;
+            }
+        }
+        let word_pos: u128 = state
+            .rng_word_pos
+            .parse()
+            .map_err(|e| ck(format!("rng_word_pos: {e}")))?;
+        let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
+        rng.set_stream(state.rng_stream);
+        rng.set_word_pos(word_pos);
+        agent.rng = rng;
+        agent.updates = state.updates;
+        Ok(agent)
+    }
+
+    /// Writes the inference policy alone (actor weights plus metadata) as one safetensors file.
+    pub fn export_policy(&self, path: &Path) -> Result<(), LearnerError> {
+        crate::policy::write_policy(
+            path,
+            self.algo,
+            &self.cfg.hidden,
+            &self.layout,
+            &named(&self.actor_vs),
+        )
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
+    use std::io::Write as _;
+    let tmp = path.with_extension("tmp");
+    let io = |source| LearnerError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}

@@ -1,0 +1,256 @@
+//! Agent hyperparameters, from TOML (`[agent]`, `[agent.acr]`, `[agent.sac]`), defaults written once.
+//!
+//! Paper Table 1 gives the learning rate (5e-4), discount (0.97), soft-update rate (0.001), batch
+//! (256) and buffer (2e6); everything else is documented on its field.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::LearnerError;
+
+/// Which algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// TD3 with the action-constrained regularisation of the paper (equation 2).
+    AcrTd3,
+    /// Twin Delayed DDPG (Fujimoto et al. 2018).
+    Td3,
+    /// Deep Deterministic Policy Gradient (Lillicrap et al. 2016): one critic, no target smoothing, no delay.
+    Ddpg,
+    /// Soft Actor-Critic with automatic entropy tuning (Haarnoja et al. 2018).
+    Sac,
+}
+
+impl Algo {
+    /// All four, in the paper's table order.
+    pub const ALL: [Algo; 4] = [Algo::Ddpg, Algo::Td3, Algo::Sac, Algo::AcrTd3];
+
+    /// The name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::AcrTd3 => "acr-td3",
+            Algo::Td3 => "td3",
+            Algo::Ddpg => "ddpg",
+            Algo::Sac => "sac",
+        }
+    }
+
+    /// The name as the paper prints it.
+    pub fn display(self) -> &'static str {
+        match self {
+            Algo::AcrTd3 => "ACR-TD3",
+            Algo::Td3 => "TD3",
+            Algo::Ddpg => "DDPG",
+            Algo::Sac => "SAC",
+        }
+    }
+}
+
+impl std::str::FromStr for Algo {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Algo::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| format!("unknown algorithm `{s}`; expected acr-td3, td3, ddpg or sac"))
+    }
+}
+
+/// How the obstacle-distance loss of equation 5 sees `d_t`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleForm {
+    /// Literally: `d_t` read from the state. It does not depend on the action, so the term adds a
+    /// constant to the actor loss and no gradient (kept for ablation and fidelity).
+    Literal,
+    /// `d_t` replaced by a differentiable one-step prediction of the clearance under the proposed
+    /// action: the nearest LiDAR point (distance and bearing from the state) stays put while the
+    /// robot moves `v dt` along the arc's mid-heading `omega dt / 2`.
+    Predictive,
+}
+
+/// The action-constrained regularisation (paper equations 3-6). A coefficient of 0 switches its term off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AcrConfig {
+    /// `lambda_sm`, smoothing loss (eq. 4) weight. The paper gives none: 0.1 puts a full-range
+    /// angular jump (2 * 4^2 = 32 rad^2/s^2) at about the scale of Q differences under reward scale 0.01.
+    pub smooth_coef: f64,
+    /// `lambda_sa`, obstacle-distance loss (eq. 5) weight. 1.0: the term is at most 10 * D = 3.5.
+    pub obstacle_coef: f64,
+    /// `lambda_ac`, action-boundary loss (eq. 6) weight. 1.0: v |omega| is at most 1.
+    pub boundary_coef: f64,
+    /// Literal or predictive `d_t` in eq. 5 (see [`ObstacleForm`]).
+    pub obstacle_form: ObstacleForm,
+    /// `D` of eq. 5 in m; the same as the reward's threshold (0.35) by default.
+    pub obstacle_threshold: f64,
+    /// Eq. 5 slope below `D` (paper: 10).
+    pub obstacle_near_coef: f64,
+    /// Eq. 5 decay above `D` (paper: 2).
+    pub obstacle_far_decay: f64,
+    /// Eq. 6 fires when `v` exceeds this, in m/s. The paper's 0.5 equals v_max, so the term could
+    /// never fire; 0.3 (the reward's desired speed) penalises turning hard while faster than cruising.
+    pub boundary_speed: f64,
+}
+
+impl Default for AcrConfig {
+    fn default() -> Self {
+        Self {
+            smooth_coef: 0.1,
+            obstacle_coef: 1.0,
+            boundary_coef: 1.0,
+            obstacle_form: ObstacleForm::Predictive,
+            obstacle_threshold: 0.35,
+            obstacle_near_coef: 10.0,
+            obstacle_far_decay: 2.0,
+            boundary_speed: 0.3,
+        }
+    }
+}
+
+/// SAC-only settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    /// Initial temperature.
+    pub init_alpha: f64,
+    /// Temperature learning rate.
+    pub alpha_lr: f64,
+    /// Target entropy; `None` = -(action dimension), the usual choice.
+    pub target_entropy: Option<f64>,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            init_alpha: 0.2,
+            alpha_lr: 5e-4,
+            target_entropy: None,
+        }
+    }
+}
+
+/// Hyperparameters shared by all four algorithms (each uses those that apply to it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AgentConfig {
+    /// Hidden layer widths of actor and critics. The paper gives none: 256-256, CleanRL's and
+    /// the TD3 paper's size for low-dimensional control, enough for a 44-dimensional state.
+    pub hidden: Vec<i64>,
+    /// Actor learning rate (Table 1: 5e-4).
+    pub actor_lr: f64,
+    /// Critic learning rate (Table 1: 5e-4).
+    pub critic_lr: f64,
+    /// Discount factor (Table 1: 0.97).
+    pub gamma: f64,
+    /// Soft target update rate (Table 1: 0.001).
+    pub tau: f64,
+    /// Batch size (Table 1: 256).
+    pub batch_size: usize,
+    /// Rewards are multiplied by this before learning. The paper's reward (success 2500) gives
+    /// Q values in the thousands; 0.01 keeps them near 1-30, where Adam at 5e-4 is well behaved.
+    /// Logged returns are always unscaled.
+    pub reward_scale: f64,
+    /// TD3: critic updates per actor and target update (2, as TD3). DDPG uses 1.
+    pub policy_delay: u32,
+    /// TD3: std of target policy smoothing noise, in tanh units (0.2, as TD3).
+    pub target_noise: f64,
+    /// TD3: clip of that noise (0.5, as TD3).
+    pub target_noise_clip: f64,
+    /// Deterministic algorithms: std of Gaussian exploration noise, in tanh units (0.1, as TD3).
+    pub exploration_noise: f64,
+    /// ACR-TD3's regularisation.
+    pub acr: AcrConfig,
+    /// SAC's temperature.
+    pub sac: SacConfig,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            actor_lr: 5e-4,
+            critic_lr: 5e-4,
+            gamma: 0.97,
+            tau: 0.001,
+            batch_size: 256,
+            reward_scale: 0.01,
+            policy_delay: 2,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            exploration_noise: 0.1,
+            acr: AcrConfig::default(),
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+impl AgentConfig {
+    /// Range checks; the error names the field.
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        let bad = |field: &str, msg: String| {
+            Err(LearnerError::Config {
+                field: format!("agent.{field}"),
+                message: msg,
+            })
+        };
+        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h <= 0 || h > 65_536) {
+            return bad(
+                "hidden",
+                format!(
+                    "must be a non-empty list of positive widths, got {:?}",
+                    self.hidden
+                ),
+            );
+        }
+        for (field, v) in [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("sac.alpha_lr", self.sac.alpha_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("must be positive, got {v}"));
+            }
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad("gamma", format!("must be in [0, 1), got {}", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", format!("must be in (0, 1], got {}", self.tau));
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be positive".into());
+        }
+        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
+            return bad(
+                "reward_scale",
+                format!("must be positive, got {}", self.reward_scale),
+            );
+        }
+        if self.policy_delay == 0 {
+            return bad("policy_delay", "must be at least 1".into());
+        }
+        for (field, v) in [
+            ("target_noise", self.target_noise),
+            ("target_noise_clip", self.target_noise_clip),
+            ("exploration_noise", self.exploration_noise),
+            ("acr.smooth_coef", self.acr.smooth_coef),
+            ("acr.obstacle_coef", self.acr.obstacle_coef),
+            ("acr.boundary_coef", self.acr.boundary_coef),
+            ("acr.obstacle_near_coef", self.acr.obstacle_near_coef),
+            ("acr.obstacle_far_decay", self.acr.obstacle_far_decay),
+            ("acr.boundary_speed", self.acr.boundary_speed),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, format!("must be >= 0, got {v}"));
+            }
+        }
+        if !(self.acr.obstacle_threshold.is_finite() && self.acr.obstacle_threshold > 0.0) {
+            return bad("acr.obstacle_threshold", "must be positive".into());
+        }
+        if !(self.sac.init_alpha.is_finite() && self.sac.init_alpha > 0.0) {
+            return bad("sac.init_alpha", "must be positive".into());
+        }
+        Ok(())
+    }
+}

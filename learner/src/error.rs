@@ -1,0 +1,36 @@
+//! Errors of the learner crate.
+
+/// What can go wrong while building, updating, saving or loading an agent.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// A hyperparameter is out of range.
+    #[error("config field `{field}`: {message}")]
+    Config {
+        /// Dotted field path.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// libtorch reported an error.
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    /// A checkpoint or policy file is missing, corrupt or does not fit this agent.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// File system error.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// A batch or observation has the wrong shape or non-finite values.
+    #[error("invalid input: {0}")]
+    Input(String),
+}

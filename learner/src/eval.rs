@@ -1,0 +1,160 @@
+//! Deterministic evaluation of a policy on a scenario: N episodes run side by side (one
+//! environment each, batched inference), with outcomes, path lengths, time to goal and the
+//! spin-in-place detector.
+
+use std::sync::Arc;
+
+use acrnav_sim::analysis::SpinDetector;
+use acrnav_sim::{EnvConfig, Outcome, Scenario, VecEnv};
+use serde::Serialize;
+
+use crate::error::LearnerError;
+
+/// A batched policy: row-major observations to tanh actions.
+pub type ActFn<'a> = dyn FnMut(&[f32]) -> Result<Vec<f32>, LearnerError> + 'a;
+
+/// One evaluated episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeRecord {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Control steps.
+    pub steps: u32,
+    /// Simulated seconds.
+    pub time: f32,
+    /// Path length in m.
+    pub path_length: f32,
+    /// Undiscounted, unscaled return.
+    pub episode_return: f32,
+    /// The spin-in-place detector fired.
+    pub spun: bool,
+    /// Goal position.
+    pub goal: [f32; 2],
+    /// Robot positions, when recorded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<Vec<(f32, f32)>>,
+}
+
+/// Summary of one set of episodes.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct EvalSummary {
+    /// Episodes.
+    pub episodes: usize,
+    /// Fraction that reached the goal.
+    pub success_rate: f64,
+    /// Fraction that collided.
+    pub collision_rate: f64,
+    /// Fraction that timed out.
+    pub timeout_rate: f64,
+    /// Fraction flagged as spinning in place.
+    pub spin_rate: f64,
+    /// Mean path length of successful episodes, m (NaN if none).
+    pub mean_success_path: f64,
+    /// Mean time to goal of successful episodes, s (NaN if none).
+    pub mean_time_to_goal: f64,
+    /// Mean return.
+    pub mean_return: f64,
+}
+
+impl EvalSummary {
+    /// Summarises records.
+    pub fn of(records: &[EpisodeRecord]) -> Self {
+        let n = records.len().max(1) as f64;
+        let frac = |o: Outcome| records.iter().filter(|r| r.outcome == o).count() as f64 / n;
+        let ok: Vec<&EpisodeRecord> = records
+            .iter()
+            .filter(|r| r.outcome == Outcome::Success)
+            .collect();
+        let mean = |f: &dyn Fn(&EpisodeRecord) -> f64| {
+            if ok.is_empty() {
+                f64::NAN
+            } else {
+                ok.iter().map(|r| f(r)).sum::<f64>() / ok.len() as f64
+            }
+        };
+        Self {
+            episodes: records.len(),
+            success_rate: frac(Outcome::Success),
+            collision_rate: frac(Outcome::Collision),
+            timeout_rate: frac(Outcome::Timeout),
+            spin_rate: records.iter().filter(|r| r.spun).count() as f64 / n,
+            mean_success_path: mean(&|r| f64::from(r.path_length)),
+            mean_time_to_goal: mean(&|r| f64::from(r.time)),
+            mean_return: records
+                .iter()
+                .map(|r| f64::from(r.episode_return))
+                .sum::<f64>()
+                / n,
+        }
+    }
+}
+
+/// Runs `episodes` episodes of `scenario` (environment `i` seeded from `(seed, i)`) with the
+/// deterministic policy `act` (maps row-major observations to tanh actions).
+pub fn evaluate(
+    scenario: Arc<Scenario>,
+    config: Arc<EnvConfig>,
+    episodes: usize,
+    seed: u64,
+    record_trajectories: bool,
+    act: &mut ActFn<'_>,
+) -> Result<Vec<EpisodeRecord>, LearnerError> {
+    let sim = |e: acrnav_sim::SimError| LearnerError::Input(e.to_string());
+    let (v_max, omega_max, dt) = (
+        config.robot.v_max,
+        config.robot.omega_max,
+        config.episode.dt,
+    );
+    let mut venv = VecEnv::new(scenario, config, episodes, seed, false).map_err(sim)?;
+    let mut detectors: Vec<SpinDetector> = venv
+        .envs()
+        .iter()
+        .map(|e| {
+            let mut d = SpinDetector::new(dt);
+            d.reset(e.pose());
+            d
+        })
+        .collect();
+    let mut returns = vec![0.0f32; episodes];
+    let mut records: Vec<Option<EpisodeRecord>> = vec![None; episodes];
+    let mut physical = vec![0.0f32; 2 * episodes];
+    while records.iter().any(Option::is_none) {
+        let actions = act(&venv.observations)?;
+        if actions.len() != 2 * episodes {
+            return Err(LearnerError::Input(format!(
+                "policy returned {} values for {episodes} observations",
+                actions.len()
+            )));
+        }
+        for (p, a) in physical.chunks_mut(2).zip(actions.chunks(2)) {
+            p[0] = (a[0] + 1.0) * 0.5 * v_max;
+            p[1] = a[1] * omega_max;
+        }
+        venv.step(&physical).map_err(sim)?;
+        for i in 0..episodes {
+            if records[i].is_some() {
+                continue;
+            }
+            let info = &venv.infos[i];
+            returns[i] += venv.rewards[i];
+            detectors[i].record(info.action, info.pose);
+            if venv.terminated[i] || venv.truncated[i] {
+                let d = &detectors[i];
+                records[i] = Some(EpisodeRecord {
+                    outcome: info.outcome,
+                    steps: info.step,
+                    time: info.time,
+                    path_length: d.path_length(),
+                    episode_return: returns[i],
+                    spun: d.report().spun,
+                    goal: info.goal,
+                    trajectory: record_trajectories.then(|| d.positions().collect()),
+                });
+            }
+        }
+    }
+    Ok(records
+        .into_iter()
+        .map(|r| r.expect("every episode finished"))
+        .collect())
+}

@@ -1,0 +1,714 @@
+//! The in-process training loop: vectorised environments, random warm-up, exploration, replay,
+//! updates, periodic evaluation, metrics and checkpoints with exact resume.
+//!
+//! A run directory holds:
+//! - `config.toml`: the effective configuration (all defaults written out);
+//! - `metrics.jsonl`: one JSON object per line, `"kind": "train"` every `log_every` env steps
+//!   (rolling episode outcomes, reward terms, losses, Q, speeds) and `"kind": "eval"`;
+//! - `checkpoint/`: `agent.safetensors` + `agent.json` (networks, targets, Adam moments, counters,
+//!   noise generator), `replay.bin`, `trainer.json`; written through temporary files and renames;
+//! - `policy.safetensors`: the latest actor alone, for `eval`.
+//!
+//! Resuming restores agent, optimiser, replay contents, counters and generators exactly; the
+//! episodes that were in flight are restarted (at most `num_envs` partial episodes are dropped).
+
+use std::collections::VecDeque;
+use std::fs::OpenOptions;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use acrnav_replay::{Batch, ReplayBuffer, TransitionsRef};
+use acrnav_sim::{EnvConfig, Outcome, RewardTerms, Scenario, VecEnv};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::acr::ObsLayout;
+use crate::agent::{ACT_DIM, Agent, TensorBatch, UpdateStats};
+use crate::config::{AgentConfig, Algo};
+use crate::error::LearnerError;
+use crate::eval::{EvalSummary, evaluate};
+
+/// Loop settings (`[train]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoopConfig {
+    /// Stop after this many environment steps (summed over environments).
+    pub total_env_steps: u64,
+    /// Stop after this much training wall-clock time in minutes (0 = no limit). Counted over
+    /// resumed sittings too.
+    pub max_minutes: f64,
+    /// Environments stepped together.
+    pub num_envs: usize,
+    /// Uniformly random actions for the first steps, before any update (25k in TD3; 10k here, as
+    /// episodes are short).
+    pub warmup_steps: u64,
+    /// Gradient updates per environment step. 0.5 with 8 environments: 4 updates per vector step.
+    pub updates_per_step: f64,
+    /// Replay capacity (Table 1: 2e6).
+    pub replay_capacity: usize,
+    /// Evaluate every this many env steps (0 = never during training).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Scenarios evaluated during training.
+    pub eval_scenarios: Vec<String>,
+    /// Checkpoint every this many env steps (0 = only at the end).
+    pub checkpoint_every: u64,
+    /// Also save the replay buffer in checkpoints (needed for an exact resume).
+    pub checkpoint_replay: bool,
+    /// Write a metrics line every this many env steps.
+    pub log_every: u64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            total_env_steps: 1_000_000,
+            max_minutes: 0.0,
+            num_envs: 8,
+            warmup_steps: 10_000,
+            updates_per_step: 0.5,
+            replay_capacity: 2_000_000,
+            eval_every: 50_000,
+            eval_episodes: 50,
+            eval_scenarios: vec!["train".into(), "env3".into()],
+            checkpoint_every: 100_000,
+            checkpoint_replay: true,
+            log_every: 5_000,
+        }
+    }
+}
+
+/// A whole training configuration: what `config.toml` of a run holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Algorithm.
+    pub algo: Algo,
+    /// Seed of everything.
+    #[serde(default)]
+    pub seed: u64,
+    /// Training scenario (built-in name or file).
+    #[serde(default = "default_scenario")]
+    pub scenario: String,
+    /// Loop settings.
+    #[serde(default)]
+    pub train: LoopConfig,
+    /// Agent hyperparameters.
+    #[serde(default)]
+    pub agent: AgentConfig,
+    /// Simulator settings.
+    #[serde(default)]
+    pub env: EnvConfig,
+}
+
+fn default_scenario() -> String {
+    "train".into()
+}
+
+impl TrainConfig {
+    /// Defaults for `algo`.
+    pub fn new(algo: Algo) -> Self {
+        Self {
+            algo,
+            seed: 0,
+            scenario: default_scenario(),
+            train: LoopConfig::default(),
+            agent: AgentConfig::default(),
+            env: EnvConfig::default(),
+        }
+    }
+
+    /// Parses TOML; `origin` names the document in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, LearnerError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| LearnerError::Config {
+            field: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Range checks of every section.
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        self.agent.validate()?;
+        self.env.validate("env").map_err(|e| LearnerError::Config {
+            field: "env".into(),
+            message: e.to_string(),
+        })?;
+        let t = &self.train;
+        let bad = |field: &str, message: &str| {
+            Err(LearnerError::Config {
+                field: format!("train.{field}"),
+                message: message.into(),
+            })
+        };
+        if t.num_envs == 0 || t.num_envs > 4096 {
+            return bad("num_envs", "must be in 1..=4096");
+        }
+        if !(t.updates_per_step.is_finite() && t.updates_per_step >= 0.0) {
+            return bad("updates_per_step", "must be >= 0");
+        }
+        if !(t.max_minutes.is_finite() && t.max_minutes >= 0.0) {
+            return bad("max_minutes", "must be >= 0");
+        }
+        if t.replay_capacity < self.agent.batch_size {
+            return bad("replay_capacity", "must be at least agent.batch_size");
+        }
+        if t.eval_every > 0 && t.eval_episodes == 0 {
+            return bad("eval_episodes", "must be positive when eval_every > 0");
+        }
+        if t.log_every == 0 {
+            return bad("log_every", "must be positive");
+        }
+        Ok(())
+    }
+
+    /// The observation layout this config produces.
+    pub fn layout(&self) -> ObsLayout {
+        ObsLayout {
+            sectors: self.env.lidar.sectors,
+            range_max: f64::from(self.env.lidar.range_max),
+            v_max: f64::from(self.env.robot.v_max),
+            omega_max: f64::from(self.env.robot.omega_max),
+            dt: f64::from(self.env.episode.dt),
+        }
+    }
+}
+
+/// Counters and generator positions saved in `trainer.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+struct TrainerState {
+    env_steps: u64,
+    episodes: u64,
+    update_budget: f64,
+    wall_seconds: f64,
+    sittings: u32,
+    rng_seed: [u8; 32],
+    rng_stream: u64,
+    rng_word_pos: String,
+    recent: Vec<EpisodeStat>,
+    last_eval: Vec<(String, f64)>,
+}
+
+/// One finished training episode.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct EpisodeStat {
+    outcome: Outcome,
+    ret: f32,
+    len: u32,
+    terms: [f32; 7],
+}
+
+fn terms_array(t: &RewardTerms) -> [f32; 7] {
+    [
+        t.termination,
+        t.heading,
+        t.goal_distance,
+        t.obstacle_distance,
+        t.linear_velocity,
+        t.angular_velocity,
+        t.step,
+    ]
+}
+
+/// Names of the seven reward terms, in `terms` order.
+pub const TERM_NAMES: [&str; 7] = [
+    "r_term", "r_yaw", "r_gdis", "r_odis", "r_v", "r_w", "r_step",
+];
+
+/// What the loop reports to its caller for a progress display.
+#[derive(Debug, Clone, Default)]
+pub struct Progress {
+    /// Env steps so far.
+    pub env_steps: u64,
+    /// Target env steps.
+    pub total_env_steps: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Updates applied.
+    pub updates: u64,
+    /// Success rate over the last 100 training episodes.
+    pub success_rate: f64,
+    /// Env steps per second over the last log interval.
+    pub env_steps_per_s: f64,
+    /// Updates per second over the last log interval.
+    pub updates_per_s: f64,
+    /// Latest evaluation success rates by scenario.
+    pub last_eval: Vec<(String, f64)>,
+    /// Training wall-clock seconds (all sittings).
+    pub wall_seconds: f64,
+}
+
+type StatFn = dyn Fn(&UpdateStats) -> Option<f64>;
+
+/// A running training job.
+pub struct Trainer {
+    cfg: TrainConfig,
+    dir: PathBuf,
+    agent: Agent,
+    replay: ReplayBuffer,
+    venv: VecEnv,
+    rng: ChaCha8Rng,
+    state: TrainerState,
+    recent: VecDeque<EpisodeStat>,
+    ep_returns: Vec<f32>,
+    ep_terms: Vec<[f32; 7]>,
+    batch: Batch,
+    window_stats: Vec<UpdateStats>,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("dir", &self.dir)
+            .field("env_steps", &self.state.env_steps)
+            .finish_non_exhaustive()
+    }
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> LearnerError + '_ {
+    move |source| LearnerError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn load_scenario(name: &str) -> Result<Arc<Scenario>, LearnerError> {
+    Scenario::load(name)
+        .map(Arc::new)
+        .map_err(|e| LearnerError::Config {
+            field: "scenario".into(),
+            message: e.to_string(),
+        })
+}
+
+fn rng_parts(rng: &ChaCha8Rng) -> ([u8; 32], u64, String) {
+    (
+        rng.get_seed(),
+        rng.get_stream(),
+        rng.get_word_pos().to_string(),
+    )
+}
+
+impl Trainer {
+    /// A new run in `dir` (created; must not already hold a run).
+    pub fn create(cfg: TrainConfig, dir: &Path) -> Result<Self, LearnerError> {
+        cfg.validate()?;
+        if dir.join("config.toml").exists() {
+            return Err(LearnerError::Config {
+                field: "run directory".into(),
+                message: format!(
+                    "{} already holds a run; pass --resume to continue it or choose another --out",
+                    dir.display()
+                ),
+            });
+        }
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let text = toml::to_string_pretty(&cfg).expect("config serialises");
+        std::fs::write(dir.join("config.toml"), text).map_err(io_err(dir))?;
+        let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)?;
+        let replay = ReplayBuffer::new(cfg.train.replay_capacity, cfg.layout().obs_dim(), ACT_DIM)
+            .map_err(|e| LearnerError::Input(e.to_string()))?;
+        Self::assemble(
+            cfg,
+            dir,
+            agent,
+            replay,
+            TrainerState::default(),
+            ChaCha8Rng::seed_from_u64(cfg_seed(0)),
+        )
+    }
+
+    /// Continues the run in `dir` from its checkpoint.
+    pub fn resume(dir: &Path) -> Result<Self, LearnerError> {
+        let cfg_path = dir.join("config.toml");
+        let text = std::fs::read_to_string(&cfg_path).map_err(io_err(&cfg_path))?;
+        let cfg = TrainConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
+        let ck = dir.join("checkpoint");
+        let agent = Agent::load(&ck)?;
+        let state_path = ck.join("trainer.json");
+        let text = std::fs::read_to_string(&state_path).map_err(io_err(&state_path))?;
+        let state: TrainerState =
+            serde_json::from_str(&text).map_err(|e| LearnerError::Checkpoint {
+                path: state_path.display().to_string(),
+                message: e.to_string(),
+            })?;
+        let replay_path = ck.join("replay.bin");
+        let replay = if replay_path.exists() {
+            ReplayBuffer::load(&replay_path).map_err(|e| LearnerError::Checkpoint {
+                path: replay_path.display().to_string(),
+                message: e.to_string(),
+            })?
+        } else {
+            ReplayBuffer::new(cfg.train.replay_capacity, cfg.layout().obs_dim(), ACT_DIM)
+                .map_err(|e| LearnerError::Input(e.to_string()))?
+        };
+        let word_pos: u128 = state.rng_word_pos.parse().unwrap_or(0);
+        let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
+        rng.set_stream(state.rng_stream);
+        rng.set_word_pos(word_pos);
+        Self::assemble(cfg, dir, agent, replay, state, rng)
+    }
+
+    fn assemble(
+        cfg: TrainConfig,
+        dir: &Path,
+        agent: Agent,
+        replay: ReplayBuffer,
+        mut state: TrainerState,
+        rng: ChaCha8Rng,
+    ) -> Result<Self, LearnerError> {
+        let rng = if state.sittings == 0 {
+            ChaCha8Rng::seed_from_u64(cfg_seed(cfg.seed))
+        } else {
+            rng
+        };
+        state.sittings += 1;
+        let scenario = load_scenario(&cfg.scenario)?;
+        // Each sitting's environments get their own seed so a resumed run does not replay episodes.
+        let env_seed = cfg
+            .seed
+            .wrapping_mul(1_000_003)
+            .wrapping_add(u64::from(state.sittings));
+        let venv = VecEnv::new(
+            scenario,
+            Arc::new(cfg.env.clone()),
+            cfg.train.num_envs,
+            env_seed,
+            false,
+        )
+        .map_err(|e| LearnerError::Config {
+            field: "scenario".into(),
+            message: e.to_string(),
+        })?;
+        let n = cfg.train.num_envs;
+        let recent = state.recent.iter().copied().collect();
+        Ok(Self {
+            batch: Batch::new(cfg.agent.batch_size, cfg.layout().obs_dim(), ACT_DIM),
+            dir: dir.to_owned(),
+            agent,
+            replay,
+            venv,
+            rng,
+            state,
+            recent,
+            ep_returns: vec![0.0; n],
+            ep_terms: vec![[0.0; 7]; n],
+            window_stats: Vec::new(),
+            cfg,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.cfg
+    }
+
+    /// The agent.
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    /// The replay buffer.
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.replay
+    }
+
+    /// Env steps so far.
+    pub fn env_steps(&self) -> u64 {
+        self.state.env_steps
+    }
+
+    fn write_metrics(&self, value: &serde_json::Value) -> Result<(), LearnerError> {
+        let path = self.dir.join("metrics.jsonl");
+        let mut f = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        writeln!(f, "{value}").map_err(io_err(&path))
+    }
+
+    /// Runs until the step or time budget is spent, or `stop()` returns true; checkpoints at the
+    /// end. `progress` is called at every log interval.
+    pub fn run(
+        &mut self,
+        stop: &dyn Fn() -> bool,
+        progress: &mut dyn FnMut(&Progress),
+    ) -> Result<(), LearnerError> {
+        let n = self.cfg.train.num_envs;
+        let d = self.cfg.layout().obs_dim();
+        let (v_max, omega_max) = (self.cfg.env.robot.v_max, self.cfg.env.robot.omega_max);
+        let started = Instant::now();
+        let wall_before = self.state.wall_seconds;
+        let mut obs = self.venv.observations.clone();
+        let mut next_obs = vec![0.0f32; n * d];
+        let mut physical = vec![0.0f32; 2 * n];
+        let mut term = vec![false; n];
+        let mut trunc = vec![false; n];
+        let mut next_log =
+            (self.state.env_steps / self.cfg.train.log_every + 1) * self.cfg.train.log_every;
+        let every = |k: u64, x: u64| k.checked_div(x).map_or(u64::MAX, |q| (q + 1) * x);
+        let mut next_eval = every(self.state.env_steps, self.cfg.train.eval_every);
+        let mut next_ck = every(self.state.env_steps, self.cfg.train.checkpoint_every);
+        let (mut log_t, mut log_steps, mut log_updates) =
+            (Instant::now(), self.state.env_steps, self.agent.updates());
+        loop {
+            self.state.wall_seconds = wall_before + started.elapsed().as_secs_f64();
+            let out_of_time = self.cfg.train.max_minutes > 0.0
+                && self.state.wall_seconds >= self.cfg.train.max_minutes * 60.0;
+            if self.state.env_steps >= self.cfg.train.total_env_steps || out_of_time || stop() {
+                break;
+            }
+            let actions: Vec<f32> = if self.state.env_steps < self.cfg.train.warmup_steps {
+                (0..2 * n)
+                    .map(|_| self.rng.random_range(-1.0f32..=1.0))
+                    .collect()
+            } else {
+                self.agent.act(&obs, true)?
+            };
+            for (p, a) in physical.chunks_mut(2).zip(actions.chunks(2)) {
+                p[0] = (a[0] + 1.0) * 0.5 * v_max;
+                p[1] = a[1] * omega_max;
+            }
+            self.venv
+                .step(&physical)
+                .map_err(|e| LearnerError::Input(e.to_string()))?;
+            for i in 0..n {
+                let done = self.venv.terminated[i] || self.venv.truncated[i];
+                let src = if done {
+                    &self.venv.final_observations
+                } else {
+                    &self.venv.observations
+                };
+                next_obs[i * d..(i + 1) * d].copy_from_slice(&src[i * d..(i + 1) * d]);
+                term[i] = self.venv.terminated[i];
+                trunc[i] = self.venv.truncated[i];
+                let info = &self.venv.infos[i];
+                self.ep_returns[i] += self.venv.rewards[i];
+                for (acc, t) in self.ep_terms[i].iter_mut().zip(terms_array(&info.reward)) {
+                    *acc += t;
+                }
+                if done {
+                    self.state.episodes += 1;
+                    self.recent.push_back(EpisodeStat {
+                        outcome: info.outcome,
+                        ret: self.ep_returns[i],
+                        len: info.step,
+                        terms: self.ep_terms[i],
+                    });
+                    if self.recent.len() > 100 {
+                        self.recent.pop_front();
+                    }
+                    self.ep_returns[i] = 0.0;
+                    self.ep_terms[i] = [0.0; 7];
+                }
+            }
+            self.replay
+                .push_batch(TransitionsRef {
+                    obs: &obs,
+                    actions: &actions,
+                    rewards: &self.venv.rewards,
+                    next_obs: &next_obs,
+                    terminated: &term,
+                    truncated: &trunc,
+                })
+                .map_err(|e| LearnerError::Input(e.to_string()))?;
+            obs.copy_from_slice(&self.venv.observations);
+            self.state.env_steps += n as u64;
+
+            if self.state.env_steps >= self.cfg.train.warmup_steps
+                && self.replay.len() >= self.cfg.agent.batch_size
+            {
+                self.state.update_budget += n as f64 * self.cfg.train.updates_per_step;
+                while self.state.update_budget >= 1.0 {
+                    self.state.update_budget -= 1.0;
+                    let stats = self.update_once()?;
+                    self.window_stats.push(stats);
+                }
+            }
+
+            if self.state.env_steps >= next_eval {
+                next_eval = every(self.state.env_steps, self.cfg.train.eval_every);
+                self.evaluate_now()?;
+            }
+            if self.state.env_steps >= next_log {
+                next_log = every(self.state.env_steps, self.cfg.train.log_every);
+                let dt = log_t.elapsed().as_secs_f64().max(1e-9);
+                let sps = (self.state.env_steps - log_steps) as f64 / dt;
+                let ups = (self.agent.updates() - log_updates) as f64 / dt;
+                (log_t, log_steps, log_updates) =
+                    (Instant::now(), self.state.env_steps, self.agent.updates());
+                self.log_train(sps, ups)?;
+                progress(&self.progress(sps, ups));
+            }
+            if self.state.env_steps >= next_ck {
+                next_ck = every(self.state.env_steps, self.cfg.train.checkpoint_every);
+                self.checkpoint()?;
+            }
+        }
+        self.state.wall_seconds = wall_before + started.elapsed().as_secs_f64();
+        self.checkpoint()?;
+        progress(&self.progress(0.0, 0.0));
+        Ok(())
+    }
+
+    /// One gradient update from a uniformly sampled batch.
+    pub fn update_once(&mut self) -> Result<UpdateStats, LearnerError> {
+        self.replay
+            .sample_into(&mut self.batch, &mut self.rng)
+            .map_err(|e| LearnerError::Input(e.to_string()))?;
+        let b = &self.batch;
+        let tb = TensorBatch::from_slices(
+            &b.obs,
+            &b.actions,
+            &b.rewards,
+            &b.next_obs,
+            &b.terminated,
+            b.obs_dim,
+        )?;
+        Ok(self.agent.update(&tb))
+    }
+
+    fn progress(&self, sps: f64, ups: f64) -> Progress {
+        let n = self.recent.len().max(1) as f64;
+        Progress {
+            env_steps: self.state.env_steps,
+            total_env_steps: self.cfg.train.total_env_steps,
+            episodes: self.state.episodes,
+            updates: self.agent.updates(),
+            success_rate: self
+                .recent
+                .iter()
+                .filter(|e| e.outcome == Outcome::Success)
+                .count() as f64
+                / n,
+            env_steps_per_s: sps,
+            updates_per_s: ups,
+            last_eval: self.state.last_eval.clone(),
+            wall_seconds: self.state.wall_seconds,
+        }
+    }
+
+    fn log_train(&mut self, sps: f64, ups: f64) -> Result<(), LearnerError> {
+        let n = self.recent.len().max(1) as f64;
+        let rate = |o: Outcome| self.recent.iter().filter(|e| e.outcome == o).count() as f64 / n;
+        let mut line = serde_json::json!({
+            "kind": "train",
+            "env_steps": self.state.env_steps,
+            "episodes": self.state.episodes,
+            "updates": self.agent.updates(),
+            "wall_s": self.state.wall_seconds,
+            "env_steps_per_s": sps,
+            "updates_per_s": ups,
+            "success_rate": rate(Outcome::Success),
+            "collision_rate": rate(Outcome::Collision),
+            "timeout_rate": rate(Outcome::Timeout),
+            "mean_return": self.recent.iter().map(|e| f64::from(e.ret)).sum::<f64>() / n,
+            "mean_length": self.recent.iter().map(|e| f64::from(e.len)).sum::<f64>() / n,
+            "replay_len": self.replay.len(),
+        });
+        let obj = line.as_object_mut().expect("object");
+        for (k, name) in TERM_NAMES.iter().enumerate() {
+            let mean = self
+                .recent
+                .iter()
+                .map(|e| f64::from(e.terms[k]))
+                .sum::<f64>()
+                / n;
+            obj.insert((*name).to_owned(), serde_json::json!(mean));
+        }
+        let stats = std::mem::take(&mut self.window_stats);
+        let mean_of = |f: &dyn Fn(&UpdateStats) -> Option<f64>| {
+            let v: Vec<f64> = stats.iter().filter_map(f).collect();
+            if v.is_empty() {
+                None
+            } else {
+                Some(v.iter().sum::<f64>() / v.len() as f64)
+            }
+        };
+        let fields: [(&str, &StatFn); 10] = [
+            ("critic_loss", &|s| Some(s.critic_loss)),
+            ("q_mean", &|s| Some(s.q_mean)),
+            ("target_mean", &|s| Some(s.target_mean)),
+            ("actor_loss", &|s| s.actor_loss),
+            ("actor_q_loss", &|s| s.actor_q_loss),
+            ("acr_smooth", &|s| s.acr_smooth),
+            ("acr_obstacle", &|s| s.acr_obstacle),
+            ("acr_boundary", &|s| s.acr_boundary),
+            ("alpha", &|s| s.alpha),
+            ("entropy", &|s| s.entropy),
+        ];
+        for (name, f) in fields {
+            if let Some(v) = mean_of(f) {
+                obj.insert(name.to_owned(), serde_json::json!(v));
+            }
+        }
+        self.write_metrics(&line)
+    }
+
+    /// Evaluates the current deterministic policy on the configured scenarios and logs it.
+    pub fn evaluate_now(&mut self) -> Result<Vec<(String, EvalSummary)>, LearnerError> {
+        let mut out = Vec::new();
+        let scenarios = self.cfg.train.eval_scenarios.clone();
+        for (k, name) in scenarios.iter().enumerate() {
+            let scenario = load_scenario(name)?;
+            let seed = 0xE7A1_0000 + k as u64;
+            let agent = &mut self.agent;
+            let records = evaluate(
+                scenario,
+                Arc::new(self.cfg.env.clone()),
+                self.cfg.train.eval_episodes,
+                seed,
+                false,
+                &mut |o| agent.act(o, false),
+            )?;
+            let s = EvalSummary::of(&records);
+            let mut line = serde_json::to_value(&s).expect("summary serialises");
+            let obj = line.as_object_mut().expect("object");
+            obj.insert("kind".into(), "eval".into());
+            obj.insert("scenario".into(), name.clone().into());
+            obj.insert("env_steps".into(), self.state.env_steps.into());
+            obj.insert("wall_s".into(), self.state.wall_seconds.into());
+            self.write_metrics(&line)?;
+            out.push((name.clone(), s));
+        }
+        self.state.last_eval = out
+            .iter()
+            .map(|(n, s)| (n.clone(), s.success_rate))
+            .collect();
+        Ok(out)
+    }
+
+    /// Writes the checkpoint and the policy file.
+    pub fn checkpoint(&mut self) -> Result<(), LearnerError> {
+        let ck = self.dir.join("checkpoint");
+        self.agent.save(&ck)?;
+        if self.cfg.train.checkpoint_replay {
+            let path = ck.join("replay.bin");
+            self.replay
+                .save(&path)
+                .map_err(|e| LearnerError::Checkpoint {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })?;
+        }
+        let (rng_seed, rng_stream, rng_word_pos) = rng_parts(&self.rng);
+        self.state.rng_seed = rng_seed;
+        self.state.rng_stream = rng_stream;
+        self.state.rng_word_pos = rng_word_pos;
+        self.state.recent = self.recent.iter().copied().collect();
+        let json = serde_json::to_string_pretty(&self.state).expect("state serialises");
+        crate::agent::write_atomic(&ck.join("trainer.json"), json.as_bytes())?;
+        self.agent
+            .export_policy(&self.dir.join("policy.safetensors"))
+    }
+}
+
+fn cfg_seed(seed: u64) -> u64 {
+    seed ^ 0x7EA1_2B3C_4D5E_6F70
+}

@@ -1,0 +1,44 @@
+//! Integration tests of the learner crate; the first proves libtorch is linked and computes.
+
+use acrnav_learner::net::{Mlp, squash_to_limits};
+use tch::nn::{self, Module, OptimizerConfig};
+use tch::{Device, Kind, Tensor};
+
+#[test]
+fn libtorch_computes_a_matrix_product() {
+    let a = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0]).reshape([2, 2]);
+    let b = a.matmul(&a);
+    let got: Vec<f32> = Vec::try_from(b.flatten(0, -1)).expect("f32 tensor");
+    assert_eq!(got, vec![7.0, 10.0, 15.0, 22.0]);
+}
+
+#[test]
+fn an_mlp_fits_a_line_with_adam() {
+    tch::manual_seed(0);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let net = Mlp::new(&vs.root(), 1, &[32, 32], 1);
+    let mut opt = nn::Adam::default().build(&vs, 1e-2).expect("adam");
+    let x = Tensor::linspace(-1.0, 1.0, 64, (Kind::Float, Device::Cpu)).unsqueeze(1);
+    let y = &x * 3.0 - 0.5;
+    let loss_of = |net: &Mlp| {
+        (net.forward(&x) - &y)
+            .square()
+            .mean(Kind::Float)
+            .double_value(&[])
+    };
+    let before = loss_of(&net);
+    for _ in 0..300 {
+        let loss = (net.forward(&x) - &y).square().mean(Kind::Float);
+        opt.backward_step(&loss);
+    }
+    let after = loss_of(&net);
+    assert!(after < before * 0.01, "loss went from {before} to {after}");
+}
+
+#[test]
+fn squashing_maps_tanh_range_onto_the_velocity_limits() {
+    let t = Tensor::from_slice(&[-1.0f32, -1.0, 1.0, 1.0, 0.0, 0.5]).reshape([3, 2]);
+    let a = squash_to_limits(&t, 0.5, 2.0);
+    let got: Vec<f32> = Vec::try_from(a.flatten(0, -1)).expect("f32 tensor");
+    assert_eq!(got, vec![0.0, -2.0, 0.5, 2.0, 0.25, 1.0]);
+}

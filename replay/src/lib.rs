@@ -1,0 +1,54 @@
+//! `acrnav-replay`: the experience replay buffer of the off-policy learners (TD3, SAC, ACR-TD3).
+//!
+//! A [`ReplayBuffer`] holds a fixed number of transitions `(s, a, r, s', terminated, truncated)` in
+//! storage allocated once, overwrites the oldest transition when full (FIFO ring), samples uniformly
+//! with replacement into a reusable [`Batch`], and saves to / loads from an atomic, checksummed,
+//! versioned binary checkpoint file. It is used in-process by the trainer now, and is meant to be
+//! served by a replay server later; it does not depend on libtorch.
+//!
+//! `terminated` and `truncated` are kept apart: the TD target uses only `terminated`
+//! (`y = r + γ (1 − terminated) Q'(s', a')`); a truncated transition (time limit) must still be
+//! bootstrapped. See [`Batch`].
+//!
+//! # Layout
+//! - [`buffer`]: [`ReplayBuffer`] (storage, insertion with validation, FIFO ring, read access) and
+//!   [`TransitionsRef`] / [`TransitionView`], the borrowed forms of transitions going in and out.
+//! - [`batch`]: [`Batch`], the sampled mini-batch, and uniform sampling.
+//! - [`persist`]: `save` / `load` and the file format (version [`persist::FORMAT_VERSION`]).
+//! - [`error`]: [`ReplayError`], one enum for every failure.
+//!
+//! Storage is column-major by field: `obs` is one flat `Vec<f32>` of `capacity × obs_dim`
+//! (row `i` at `i*obs_dim..(i+1)*obs_dim`), likewise `actions` and `next_obs`; `rewards` is
+//! `capacity` floats; `terminated` and `truncated` are `capacity` bytes (0 or 1). The columns are
+//! zero-allocated, so pages never written stay unbacked. Occupied slots are always `0..len`.
+//!
+//! # Example
+//! ```
+//! use acrnav_replay::{Batch, ReplayBuffer, TransitionsRef};
+//! use rand::SeedableRng;
+//! let mut buf = ReplayBuffer::new(1000, 3, 2).unwrap();
+//! buf.push(&[0.0, 1.0, 2.0], &[0.5, -0.5], 1.0, &[1.0, 2.0, 3.0], false, false).unwrap();
+//! buf.push_batch(TransitionsRef {
+//!     obs: &[0.0; 6],
+//!     actions: &[0.0; 4],
+//!     rewards: &[0.0, -1.0],
+//!     next_obs: &[0.0; 6],
+//!     terminated: &[false, true],
+//!     truncated: &[true, false],
+//! })
+//! .unwrap();
+//! assert_eq!(buf.len(), 3);
+//! let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+//! let mut batch = Batch::new(256, 3, 2);
+//! buf.sample_into(&mut batch, &mut rng).unwrap();
+//! assert_eq!(batch.obs.len(), 256 * 3);
+//! ```
+
+pub mod batch;
+pub mod buffer;
+pub mod error;
+pub mod persist;
+
+pub use batch::Batch;
+pub use buffer::{DEFAULT_CAPACITY, ReplayBuffer, TransitionView, TransitionsRef};
+pub use error::ReplayError;
