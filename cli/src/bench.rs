@@ -200,3 +200,100 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     println!("wrote {}", args.out.display());
     Ok(())
 }
+
+/// Arguments of `acrnav bench-learner`.
+#[derive(Debug, clap::Args)]
+pub struct LearnerBenchArgs {
+    /// Algorithms to measure.
+    #[arg(long, value_delimiter = ',', default_value = "acr-td3,td3")]
+    pub algos: Vec<acrnav_learner::Algo>,
+    /// Seconds per measurement (after 50 warm-up updates).
+    #[arg(long, default_value_t = 20.0)]
+    pub seconds: f64,
+    /// libtorch intra-op threads (0 = libtorch's default).
+    #[arg(long, default_value_t = 0)]
+    pub threads: i32,
+    /// PyTorch results (JSON files of bench/python/td3_update_bench.py) to put alongside.
+    #[arg(long)]
+    pub python: Vec<PathBuf>,
+    /// Markdown report path.
+    #[arg(long, default_value = "results/learner-bench.md")]
+    pub out: PathBuf,
+}
+
+/// Learner updates per second at batch 256 with the default network, sampling included.
+pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
+    use acrnav_learner::train::TrainConfig;
+    use acrnav_learner::{Agent, TensorBatch};
+    if args.threads > 0 {
+        tch::set_num_threads(args.threads);
+    }
+    let mut md = String::new();
+    writeln!(md, "# Learner benchmark\n")?;
+    writeln!(md, "Command: `{}`\n", std::env::args().collect::<Vec<_>>().join(" "))?;
+    writeln!(md, "Machine: {} ({} libtorch threads), libtorch 2.13.0 CPU (PyPI wheel), release build.\n", cpu_model(), tch::get_num_threads())?;
+    writeln!(md, "One update = uniform sample of a 256 batch from a 100,000-transition replay + one critic step; every 2nd update also the actor step (with the ACR terms for ACR-TD3) and the soft target updates. Default network 44-256-256-2 actor, (44+2)-256-256-1 twin critics, Adam.\n")?;
+    writeln!(md, "| implementation | algorithm | updates/s | ms/update |")?;
+    writeln!(md, "|---|---|---|---|")?;
+    let mut rust_rates = Vec::new();
+    for &algo in &args.algos {
+        let cfg = TrainConfig::new(algo);
+        let layout = cfg.layout();
+        let mut agent = Agent::new(algo, cfg.agent.clone(), layout, 0)?;
+        let d = layout.obs_dim();
+        let mut replay = acrnav_replay::ReplayBuffer::new(100_000, d, 2)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let n = 100_000;
+        let obs: Vec<f32> = (0..n * d).map(|_| rng.random_range(0.0..1.0)).collect();
+        let next: Vec<f32> = (0..n * d).map(|_| rng.random_range(0.0..1.0)).collect();
+        let acts: Vec<f32> = (0..n * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let rews: Vec<f32> = (0..n).map(|_| rng.random_range(-20.0..5.0)).collect();
+        let term: Vec<bool> = (0..n).map(|_| rng.random_bool(0.02)).collect();
+        let trunc = vec![false; n];
+        replay.push_batch(acrnav_replay::TransitionsRef { obs: &obs, actions: &acts, rewards: &rews, next_obs: &next, terminated: &term, truncated: &trunc })?;
+        let mut batch = acrnav_replay::Batch::new(256, d, 2);
+        let mut one = |agent: &mut Agent| -> Result<()> {
+            replay.sample_into(&mut batch, &mut rng)?;
+            let tb = TensorBatch::from_slices(&batch.obs, &batch.actions, &batch.rewards, &batch.next_obs, &batch.terminated, d)?;
+            agent.update(&tb);
+            Ok(())
+        };
+        for _ in 0..50 {
+            one(&mut agent)?;
+        }
+        let start = Instant::now();
+        let mut count = 0u64;
+        while start.elapsed().as_secs_f64() < args.seconds {
+            for _ in 0..10 {
+                one(&mut agent)?;
+            }
+            count += 10;
+        }
+        let rate = count as f64 / start.elapsed().as_secs_f64();
+        let row = format!("| Rust + tch (acrnav) | {} | {rate:.1} | {:.2} |", algo.display(), 1000.0 / rate);
+        println!("{row}");
+        writeln!(md, "{row}")?;
+        rust_rates.push((algo, rate));
+    }
+    for p in &args.python {
+        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+        let rate = v.pointer("/updates_per_s").and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
+        let acr = v.pointer("/settings/acr").and_then(serde_json::Value::as_bool).unwrap_or(false);
+        let adam = v.pointer("/settings/adam_impl").and_then(serde_json::Value::as_str).unwrap_or("default");
+        let name = if acr { "ACR-TD3" } else { "TD3" };
+        writeln!(md, "| PyTorch 2.13 Python (CleanRL-style, Adam {adam}) | {name} | {rate:.1} | {:.2} |", 1000.0 / rate)?;
+        if adam == "default" {
+            let ours = rust_rates.iter().find(|(a, _)| a.display() == name).map(|x| x.1);
+            if let Some(ours) = ours {
+                writeln!(md, "| **ratio Rust / Python** | {name} | **{:.2}x** | |", ours / rate)?;
+            }
+        }
+    }
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&args.out, &md)?;
+    println!("wrote {}", args.out.display());
+    Ok(())
+}

@@ -81,6 +81,8 @@ enum Command {
     DefaultConfig,
     /// Benchmarks the simulator and writes a Markdown report.
     Bench(bench::BenchArgs),
+    /// Benchmarks learner updates/s (optionally against PyTorch results) and writes a Markdown report.
+    BenchLearner(bench::LearnerBenchArgs),
     /// Trains a policy (ACR-TD3, TD3, DDPG or SAC) in one process.
     Train(train::TrainArgs),
     /// Evaluates a policy file on the test environments (100 episodes x 3 repeats by default).
@@ -155,6 +157,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => bench::run(&args),
+        Command::BenchLearner(args) => bench::run_learner(&args),
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Report(args) => eval::report(&args),

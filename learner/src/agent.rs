@@ -10,8 +10,7 @@ use std::path::Path;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tch::nn::VarStore;
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
 use crate::acr::{ObsLayout, acr_terms};
 use crate::adam::Adam;
@@ -102,17 +101,8 @@ pub struct UpdateStats {
 
 #[derive(Debug)]
 enum Policy {
-    Deterministic {
-        actor: Actor,
-        target: Actor,
-        target_vs: VarStore,
-    },
-    Gaussian {
-        actor: GaussianActor,
-        log_alpha: Tensor,
-        alpha_opt: Adam,
-        target_entropy: f64,
-    },
+    Deterministic { actor: Actor, target: Actor },
+    Gaussian { actor: GaussianActor, log_alpha: Tensor, alpha_opt: Adam, target_entropy: f64 },
 }
 
 /// Counters and generator position, saved next to the tensors.
@@ -136,9 +126,6 @@ pub struct Agent {
     algo: Algo,
     cfg: AgentConfig,
     layout: ObsLayout,
-    actor_vs: VarStore,
-    critic_vs: VarStore,
-    target_critic_vs: VarStore,
     policy: Policy,
     q1: Critic,
     q2: Option<Critic>,
@@ -150,33 +137,10 @@ pub struct Agent {
     updates: u64,
 }
 
-fn named(vs: &VarStore) -> Vec<(String, Tensor)> {
-    let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-    v.sort_by(|a, b| a.0.cmp(&b.0));
-    v
-}
-
-fn copy_vs(dst: &mut VarStore, src: &VarStore) -> Result<(), LearnerError> {
-    dst.copy(src)?;
-    Ok(())
-}
-
-fn soft_update(target: &VarStore, source: &VarStore, tau: f64) {
-    let src = source.variables();
-    tch::no_grad(|| {
-        for (name, mut t) in target.variables() {
-            let s = &src[&name];
-            let _ = t.lerp_(s, tau);
-        }
-    });
-}
-
 /// Standard normal noise of `shape` from a Rust generator.
 pub fn randn(rng: &mut impl Rng, shape: [i64; 2]) -> Tensor {
     let n = (shape[0] * shape[1]) as usize;
-    let data: Vec<f32> = (0..n)
-        .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
-        .collect();
+    let data: Vec<f32> = (0..n).map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal)).collect();
     Tensor::from_slice(&data).view(shape)
 }
 
@@ -186,60 +150,45 @@ fn scalar(t: &Tensor) -> f64 {
 
 impl Agent {
     /// A freshly initialised agent; `seed` seeds both libtorch's initialisation and the noise generator.
-    pub fn new(
-        algo: Algo,
-        cfg: AgentConfig,
-        layout: ObsLayout,
-        seed: u64,
-    ) -> Result<Self, LearnerError> {
+    pub fn new(algo: Algo, cfg: AgentConfig, layout: ObsLayout, seed: u64) -> Result<Self, LearnerError> {
         cfg.validate()?;
         tch::manual_seed(seed as i64);
         let obs_dim = layout.obs_dim() as i64;
         let act = ACT_DIM as i64;
         let h = cfg.hidden.clone();
-        let actor_vs = VarStore::new(Device::Cpu);
-        let critic_vs = VarStore::new(Device::Cpu);
-        let mut target_critic_vs = VarStore::new(Device::Cpu);
         let twin = algo != Algo::Ddpg;
-        let q1 = Critic::new(&(critic_vs.root() / "q1"), obs_dim, &h, act);
-        let q2 = twin.then(|| Critic::new(&(critic_vs.root() / "q2"), obs_dim, &h, act));
-        let tq1 = Critic::new(&(target_critic_vs.root() / "q1"), obs_dim, &h, act);
-        let tq2 = twin.then(|| Critic::new(&(target_critic_vs.root() / "q2"), obs_dim, &h, act));
-        copy_vs(&mut target_critic_vs, &critic_vs)?;
-        let policy = if algo == Algo::Sac {
-            let actor = GaussianActor::new(&(actor_vs.root() / "pi"), obs_dim, &h, act);
-            let log_alpha =
-                Tensor::from_slice(&[cfg.sac.init_alpha.ln() as f32]).set_requires_grad(true);
-            let alpha_opt = Adam::new(
-                vec![("log_alpha".into(), log_alpha.shallow_clone())],
-                cfg.sac.alpha_lr,
-            );
+        let q1 = Critic::new(obs_dim, &h, act);
+        let q2 = twin.then(|| Critic::new(obs_dim, &h, act));
+        let tq1 = Critic::new(obs_dim, &h, act);
+        tq1.mlp.copy_from(&q1.mlp);
+        let tq2 = q2.as_ref().map(|q| {
+            let t = Critic::new(obs_dim, &h, act);
+            t.mlp.copy_from(&q.mlp);
+            t
+        });
+        let mut critic_params = vec![("q1".to_owned(), q1.mlp.flat().shallow_clone())];
+        if let Some(q2) = &q2 {
+            critic_params.push(("q2".to_owned(), q2.mlp.flat().shallow_clone()));
+        }
+        let (policy, actor_flat) = if algo == Algo::Sac {
+            let actor = GaussianActor::new(obs_dim, &h, act);
+            let flat = actor.mlp.flat().shallow_clone();
+            let log_alpha = Tensor::from_slice(&[cfg.sac.init_alpha.ln() as f32]).set_requires_grad(true);
+            let alpha_opt = Adam::new(vec![("log_alpha".into(), log_alpha.shallow_clone())], cfg.sac.alpha_lr);
             let target_entropy = cfg.sac.target_entropy.unwrap_or(-(ACT_DIM as f64));
-            Policy::Gaussian {
-                actor,
-                log_alpha,
-                alpha_opt,
-                target_entropy,
-            }
+            (Policy::Gaussian { actor, log_alpha, alpha_opt, target_entropy }, flat)
         } else {
-            let actor = Actor::new(&(actor_vs.root() / "pi"), obs_dim, &h, act);
-            let mut target_vs = VarStore::new(Device::Cpu);
-            let target = Actor::new(&(target_vs.root() / "pi"), obs_dim, &h, act);
-            copy_vs(&mut target_vs, &actor_vs)?;
-            Policy::Deterministic {
-                actor,
-                target,
-                target_vs,
-            }
+            let actor = Actor::new(obs_dim, &h, act);
+            let target = Actor::new(obs_dim, &h, act);
+            target.mlp.copy_from(&actor.mlp);
+            let flat = actor.mlp.flat().shallow_clone();
+            (Policy::Deterministic { actor, target }, flat)
         };
-        let actor_opt = Adam::new(named(&actor_vs), cfg.actor_lr);
-        let critic_opt = Adam::new(named(&critic_vs), cfg.critic_lr);
+        let actor_opt = Adam::new(vec![("pi".to_owned(), actor_flat)], cfg.actor_lr);
+        let critic_opt = Adam::new(critic_params, cfg.critic_lr);
         Ok(Self {
             algo,
             layout,
-            actor_vs,
-            critic_vs,
-            target_critic_vs,
             policy,
             q1,
             q2,
@@ -273,27 +222,39 @@ impl Agent {
         self.updates
     }
 
-    /// Actor parameters (for tests and weight publishing), sorted by name.
-    pub fn actor_parameters(&self) -> Vec<(String, Tensor)> {
-        named(&self.actor_vs)
-    }
-
-    /// Critic parameters, sorted by name.
-    pub fn critic_parameters(&self) -> Vec<(String, Tensor)> {
-        named(&self.critic_vs)
-    }
-
-    /// Target critic parameters, sorted by name.
-    pub fn target_critic_parameters(&self) -> Vec<(String, Tensor)> {
-        named(&self.target_critic_vs)
-    }
-
-    /// Target actor parameters (deterministic algorithms), sorted by name.
-    pub fn target_actor_parameters(&self) -> Vec<(String, Tensor)> {
+    fn actor_mlp(&self) -> &crate::net::Mlp {
         match &self.policy {
-            Policy::Deterministic { target_vs, .. } => named(target_vs),
-            Policy::Gaussian { .. } => Vec::new(),
+            Policy::Deterministic { actor, .. } => &actor.mlp,
+            Policy::Gaussian { actor, .. } => &actor.mlp,
         }
+    }
+
+    /// The actor's flat parameter tensor (shares storage: for tests and weight publishing).
+    pub fn actor_flat(&self) -> Tensor {
+        self.actor_mlp().flat().shallow_clone()
+    }
+
+    /// The critics' flat parameter tensors.
+    pub fn critic_flats(&self) -> Vec<Tensor> {
+        std::iter::once(&self.q1).chain(&self.q2).map(|q| q.mlp.flat().shallow_clone()).collect()
+    }
+
+    /// The target critics' flat parameter tensors.
+    pub fn target_critic_flats(&self) -> Vec<Tensor> {
+        std::iter::once(&self.tq1).chain(&self.tq2).map(|q| q.mlp.flat().shallow_clone()).collect()
+    }
+
+    /// The target actor's flat parameters (deterministic algorithms).
+    pub fn target_actor_flat(&self) -> Option<Tensor> {
+        match &self.policy {
+            Policy::Deterministic { target, .. } => Some(target.mlp.flat().shallow_clone()),
+            Policy::Gaussian { .. } => None,
+        }
+    }
+
+    /// The actor's per-layer parameters (`pi.l0.weight`, ...), detached copies: what a policy file holds.
+    pub fn actor_parameters(&self) -> Vec<(String, Tensor)> {
+        self.actor_mlp().named_parameters().into_iter().map(|(n, t)| (format!("pi.{n}"), t)).collect()
     }
 
     /// Actions in [-1, 1] for `n` observations (row-major `obs`); with `explore`, Gaussian noise
@@ -301,10 +262,7 @@ impl Agent {
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<Vec<f32>, LearnerError> {
         let d = self.layout.obs_dim();
         if obs.is_empty() || !obs.len().is_multiple_of(d) {
-            return Err(LearnerError::Input(format!(
-                "observation length {} is not a multiple of {d}",
-                obs.len()
-            )));
+            return Err(LearnerError::Input(format!("observation length {} is not a multiple of {d}", obs.len())));
         }
         let n = (obs.len() / d) as i64;
         let x = Tensor::from_slice(obs).view([n, d as i64]);
@@ -312,17 +270,14 @@ impl Agent {
             Policy::Deterministic { actor, .. } => {
                 let a = actor.forward(&x);
                 if explore && self.cfg.exploration_noise > 0.0 {
-                    (a + randn(&mut self.rng, [n, ACT_DIM as i64]) * self.cfg.exploration_noise)
-                        .clamp(-1.0, 1.0)
+                    (a + randn(&mut self.rng, [n, ACT_DIM as i64]) * self.cfg.exploration_noise).clamp(-1.0, 1.0)
                 } else {
                     a
                 }
             }
             Policy::Gaussian { actor, .. } => {
                 if explore {
-                    actor
-                        .sample(&x, &randn(&mut self.rng, [n, ACT_DIM as i64]))
-                        .0
+                    actor.sample(&x, &randn(&mut self.rng, [n, ACT_DIM as i64])).0
                 } else {
                     actor.mode(&x)
                 }
@@ -344,9 +299,7 @@ impl Agent {
         let q1 = self.q1.forward(&batch.obs, &batch.actions);
         let mut loss = (&q1 - target).square().mean(Kind::Float);
         if let Some(q2) = &self.q2 {
-            loss += (q2.forward(&batch.obs, &batch.actions) - target)
-                .square()
-                .mean(Kind::Float);
+            loss += (q2.forward(&batch.obs, &batch.actions) - target).square().mean(Kind::Float);
         }
         self.critic_opt.zero_grad();
         loss.backward();
@@ -359,9 +312,17 @@ impl Agent {
         }
     }
 
+    /// Turns the critics' parameter gradients off (actor updates need only input gradients) or on.
     fn set_critic_grad(&self, on: bool) {
-        for (_, p) in named(&self.critic_vs) {
-            let _ = p.set_requires_grad(on);
+        for q in std::iter::once(&self.q1).chain(&self.q2) {
+            let _ = q.mlp.flat().set_requires_grad(on);
+        }
+    }
+
+    fn soft_update_critics(&self, tau: f64) {
+        self.tq1.mlp.soft_update_from(&self.q1.mlp, tau);
+        if let (Some(t), Some(q)) = (&self.tq2, &self.q2) {
+            t.mlp.soft_update_from(&q.mlp, tau);
         }
     }
 
@@ -369,19 +330,12 @@ impl Agent {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.gamma, cfg.reward_scale, cfg.tau);
         let smoothing = self.algo != Algo::Ddpg;
-        let delay = if self.algo == Algo::Ddpg {
-            1
-        } else {
-            u64::from(cfg.policy_delay)
-        };
+        let delay = if self.algo == Algo::Ddpg { 1 } else { u64::from(cfg.policy_delay) };
         let (noise_std, noise_clip) = (cfg.target_noise, cfg.target_noise_clip);
         let n = batch.rewards.size()[0];
-        let Policy::Deterministic { target, .. } = &self.policy else {
-            unreachable!("deterministic policy")
-        };
-        let noise = (smoothing && noise_std > 0.0).then(|| {
-            (randn(&mut self.rng, [n, ACT_DIM as i64]) * noise_std).clamp(-noise_clip, noise_clip)
-        });
+        let Policy::Deterministic { target, .. } = &self.policy else { unreachable!("deterministic policy") };
+        let noise = (smoothing && noise_std > 0.0)
+            .then(|| (randn(&mut self.rng, [n, ACT_DIM as i64]) * noise_std).clamp(-noise_clip, noise_clip));
         let target_q = tch::no_grad(|| {
             let mut next_a = target.forward(&batch.next_obs);
             if let Some(noise) = &noise {
@@ -397,31 +351,27 @@ impl Agent {
         if !self.updates.is_multiple_of(delay) {
             return stats;
         }
-        let Policy::Deterministic {
-            actor, target_vs, ..
-        } = &self.policy
-        else {
-            unreachable!("deterministic policy")
-        };
+        let Policy::Deterministic { actor, target } = &self.policy else { unreachable!("deterministic policy") };
         self.set_critic_grad(false);
         let a = actor.forward(&batch.obs);
         let q_loss = -self.q1.forward(&batch.obs, &a).mean(Kind::Float);
-        let mut loss = q_loss.shallow_clone();
-        if self.algo == Algo::AcrTd3 {
+        let loss = if self.algo == Algo::AcrTd3 {
             let terms = acr_terms(&batch.obs, &a, &self.layout, &self.cfg.acr);
-            loss += &terms.total;
             stats.acr_smooth = Some(scalar(&terms.smooth));
             stats.acr_obstacle = Some(scalar(&terms.obstacle));
             stats.acr_boundary = Some(scalar(&terms.boundary));
-        }
+            &q_loss + &terms.total
+        } else {
+            q_loss.shallow_clone()
+        };
         self.actor_opt.zero_grad();
         loss.backward();
         self.actor_opt.step();
         self.set_critic_grad(true);
         stats.actor_loss = Some(scalar(&loss));
         stats.actor_q_loss = Some(scalar(&q_loss));
-        soft_update(target_vs, &self.actor_vs, tau);
-        soft_update(&self.target_critic_vs, &self.critic_vs, tau);
+        target.mlp.soft_update_from(&actor.mlp, tau);
+        self.soft_update_critics(tau);
         stats
     }
 
@@ -430,12 +380,7 @@ impl Agent {
         let n = batch.rewards.size()[0];
         let eps_next = randn(&mut self.rng, [n, ACT_DIM as i64]);
         let eps = randn(&mut self.rng, [n, ACT_DIM as i64]);
-        let Policy::Gaussian {
-            actor, log_alpha, ..
-        } = &self.policy
-        else {
-            unreachable!("gaussian policy")
-        };
+        let Policy::Gaussian { actor, log_alpha, .. } = &self.policy else { unreachable!("gaussian policy") };
         let alpha = log_alpha.exp().detach();
         let target_q = tch::no_grad(|| {
             let (na, nlogp) = actor.sample(&batch.next_obs, &eps_next);
@@ -447,18 +392,10 @@ impl Agent {
         });
         let mut stats = self.critic_step(batch, &target_q);
 
-        let Policy::Gaussian {
-            actor,
-            log_alpha,
-            alpha_opt,
-            target_entropy,
-        } = &mut self.policy
-        else {
+        self.set_critic_grad(false);
+        let Policy::Gaussian { actor, log_alpha, alpha_opt, target_entropy } = &mut self.policy else {
             unreachable!("gaussian policy")
         };
-        for (_, p) in named(&self.critic_vs) {
-            let _ = p.set_requires_grad(false);
-        }
         let (a, logp) = actor.sample(&batch.obs, &eps);
         let mut q = self.q1.forward(&batch.obs, &a);
         if let Some(q2) = &self.q2 {
@@ -468,9 +405,6 @@ impl Agent {
         self.actor_opt.zero_grad();
         loss.backward();
         self.actor_opt.step();
-        for (_, p) in named(&self.critic_vs) {
-            let _ = p.set_requires_grad(true);
-        }
         let logp = logp.detach();
         let alpha_loss = -(&*log_alpha * (&logp + *target_entropy)).mean(Kind::Float);
         alpha_opt.zero_grad();
@@ -479,7 +413,8 @@ impl Agent {
         stats.actor_loss = Some(scalar(&loss));
         stats.alpha = Some(scalar(&log_alpha.exp()));
         stats.entropy = Some(-scalar(&logp.mean(Kind::Float)));
-        soft_update(&self.target_critic_vs, &self.critic_vs, tau);
+        self.set_critic_grad(true);
+        self.soft_update_critics(tau);
         stats
     }
 
@@ -495,34 +430,22 @@ impl Agent {
     /// (hyperparameters, counters, generator position) into `dir`, each through a temporary file
     /// renamed into place.
     pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
-        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io {
-            path: dir.display().to_string(),
-            source,
-        })?;
-        let mut tensors: Vec<(String, Tensor)> = Vec::new();
-        fn prefixed(
-            p: &'static str,
-            v: Vec<(String, Tensor)>,
-        ) -> impl Iterator<Item = (String, Tensor)> {
-            v.into_iter().map(move |(n, t)| (format!("{p}{n}"), t))
+        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io { path: dir.display().to_string(), source })?;
+        let mut tensors: Vec<(String, Tensor)> = vec![("actor".into(), self.actor_flat().detach())];
+        for (k, t) in self.critic_flats().into_iter().enumerate() {
+            tensors.push((format!("critic.q{}", k + 1), t.detach()));
         }
-        tensors.extend(prefixed("actor.", named(&self.actor_vs)));
-        tensors.extend(prefixed("critic.", named(&self.critic_vs)));
-        tensors.extend(prefixed("target_critic.", named(&self.target_critic_vs)));
+        for (k, t) in self.target_critic_flats().into_iter().enumerate() {
+            tensors.push((format!("target_critic.q{}", k + 1), t.detach()));
+        }
         let (actor_state, actor_steps) = self.actor_opt.state("opt.actor.");
         let (critic_state, critic_steps) = self.critic_opt.state("opt.critic.");
         tensors.extend(actor_state);
         tensors.extend(critic_state);
         let mut alpha_steps = 0;
         match &self.policy {
-            Policy::Deterministic { target_vs, .. } => {
-                tensors.extend(prefixed("target_actor.", named(target_vs)))
-            }
-            Policy::Gaussian {
-                log_alpha,
-                alpha_opt,
-                ..
-            } => {
+            Policy::Deterministic { target, .. } => tensors.push(("target_actor".into(), target.mlp.flat().detach())),
+            Policy::Gaussian { log_alpha, alpha_opt, .. } => {
                 tensors.push(("log_alpha".into(), log_alpha.detach()));
                 let (s, steps) = alpha_opt.state("opt.alpha.");
                 tensors.extend(s);
@@ -532,10 +455,7 @@ impl Agent {
         let weights = dir.join("agent.safetensors");
         let tmp = dir.join("agent.safetensors.tmp");
         Tensor::write_safetensors(&tensors, &tmp)?;
-        std::fs::rename(&tmp, &weights).map_err(|source| LearnerError::Io {
-            path: weights.display().to_string(),
-            source,
-        })?;
+        std::fs::rename(&tmp, &weights).map_err(|source| LearnerError::Io { path: weights.display().to_string(), source })?;
         let state = AgentState {
             algo: self.algo,
             config: self.cfg.clone(),
@@ -555,73 +475,44 @@ impl Agent {
     /// Restores an agent written by [`Agent::save`].
     pub fn load(dir: &Path) -> Result<Self, LearnerError> {
         let json_path = dir.join("agent.json");
-        let text = std::fs::read_to_string(&json_path).map_err(|source| LearnerError::Io {
-            path: json_path.display().to_string(),
-            source,
-        })?;
-        let ck = |message: String| LearnerError::Checkpoint {
-            path: json_path.display().to_string(),
-            message,
-        };
+        let text = std::fs::read_to_string(&json_path)
+            .map_err(|source| LearnerError::Io { path: json_path.display().to_string(), source })?;
+        let ck = |message: String| LearnerError::Checkpoint { path: json_path.display().to_string(), message };
         let state: AgentState = serde_json::from_str(&text).map_err(|e| ck(e.to_string()))?;
         let mut agent = Agent::new(state.algo, state.config.clone(), state.layout, 0)?;
         let weights = dir.join("agent.safetensors");
         let tensors: HashMap<String, Tensor> = Tensor::read_safetensors(&weights)
-            .map_err(|e| LearnerError::Checkpoint {
-                path: weights.display().to_string(),
-                message: e.to_string(),
-            })?
+            .map_err(|e| LearnerError::Checkpoint { path: weights.display().to_string(), message: e.to_string() })?
             .into_iter()
             .collect();
-        let wk = |message: String| LearnerError::Checkpoint {
-            path: weights.display().to_string(),
-            message,
-        };
+        let wk = |message: String| LearnerError::Checkpoint { path: weights.display().to_string(), message };
         let get = |k: &str| tensors.get(k).map(Tensor::shallow_clone);
-        let fill = |prefix: &str, vs: &VarStore| -> Result<(), LearnerError> {
-            for (name, mut t) in named(vs) {
-                let key = format!("{prefix}{name}");
-                let src = get(&key).ok_or_else(|| wk(format!("missing tensor `{key}`")))?;
-                if src.size() != t.size() {
-                    return Err(wk(format!(
-                        "tensor `{key}` has shape {:?}, expected {:?}",
-                        src.size(),
-                        t.size()
-                    )));
-                }
-                tch::no_grad(|| t.copy_(&src));
+        let fill = |key: &str, dst: Tensor| -> Result<(), LearnerError> {
+            let src = get(key).ok_or_else(|| wk(format!("missing tensor `{key}`")))?;
+            if src.size() != dst.size() {
+                return Err(wk(format!("tensor `{key}` has shape {:?}, expected {:?}", src.size(), dst.size())));
             }
+            let mut dst = dst;
+            tch::no_grad(|| dst.copy_(&src));
             Ok(())
         };
-        fill("actor.", &agent.actor_vs)?;
-        fill("critic.", &agent.critic_vs)?;
-        fill("target_critic.", &agent.target_critic_vs)?;
-        agent
-            .actor_opt
-            .restore("opt.actor.", state.actor_steps, &get)
-            .map_err(wk)?;
-        agent
-            .critic_opt
-            .restore("opt.critic.", state.critic_steps, &get)
-            .map_err(wk)?;
-        match &mut agent.policy {
-            Policy::Deterministic { target_vs, .. } => fill("target_actor.", target_vs)?,
-            Policy::Gaussian {
-                log_alpha,
-                alpha_opt,
-                ..
-            } => {
-                let la = get("log_alpha").ok_or_else(|| wk("missing tensor `log_alpha`".into()))?;
-                tch::no_grad(|| log_alpha.copy_(&la));
-                alpha_opt
-                    .restore("opt.alpha.", state.alpha_steps, &get)
-                    .map_err(wk)?;
-            }
+        fill("actor", agent.actor_flat())?;
+        for (k, t) in agent.critic_flats().into_iter().enumerate() {
+            fill(&format!("critic.q{}", k + 1), t)?;
         }
-        let word_pos: u128 = state
-            .rng_word_pos
-            .parse()
-            .map_err(|e| ck(format!("rng_word_pos: {e}")))?;
+        for (k, t) in agent.target_critic_flats().into_iter().enumerate() {
+            fill(&format!("target_critic.q{}", k + 1), t)?;
+        }
+        agent.actor_opt.restore("opt.actor.", state.actor_steps, &get).map_err(wk)?;
+        agent.critic_opt.restore("opt.critic.", state.critic_steps, &get).map_err(wk)?;
+        if let Some(t) = agent.target_actor_flat() {
+            fill("target_actor", t)?;
+        }
+        if let Policy::Gaussian { log_alpha, alpha_opt, .. } = &mut agent.policy {
+            fill("log_alpha", log_alpha.shallow_clone())?;
+            alpha_opt.restore("opt.alpha.", state.alpha_steps, &get).map_err(wk)?;
+        }
+        let word_pos: u128 = state.rng_word_pos.parse().map_err(|e| ck(format!("rng_word_pos: {e}")))?;
         let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
         rng.set_stream(state.rng_stream);
         rng.set_word_pos(word_pos);
@@ -632,13 +523,7 @@ impl Agent {
 
     /// Writes the inference policy alone (actor weights plus metadata) as one safetensors file.
     pub fn export_policy(&self, path: &Path) -> Result<(), LearnerError> {
-        crate::policy::write_policy(
-            path,
-            self.algo,
-            &self.cfg.hidden,
-            &self.layout,
-            &named(&self.actor_vs),
-        )
+        crate::policy::write_policy(path, self.algo, &self.cfg.hidden, &self.layout, &self.actor_parameters())
     }
 }
 

@@ -1,40 +1,123 @@
 //! Networks: a ReLU MLP, the deterministic actor, the Q critic and SAC's squashed Gaussian actor.
 //! Actions live in [-1, 1]^2 inside the learner and map to (v, omega) through [`squash_to_limits`].
+//!
+//! Every network keeps all its weights and biases in ONE contiguous leaf tensor ("flat
+//! parameters"); layers are views into it, re-made at each forward pass. Gradients land in one
+//! contiguous gradient, so Adam, zeroing and the soft target update are a handful of tensor ops
+//! per network instead of a handful per layer: on small networks on a CPU those per-tensor ops
+//! cost about as much as the matrix products.
 
-use tch::nn::{self, Module};
-use tch::{Kind, Tensor};
+use tch::{Device, Kind, Tensor};
 
-/// A ReLU MLP: `input -> hidden[0] -> ... -> output`, linear last layer.
+#[derive(Debug, Clone, Copy)]
+struct Layer {
+    input: i64,
+    output: i64,
+    weight_offset: i64,
+    bias_offset: i64,
+}
+
+/// A ReLU MLP `input -> hidden[0] -> ... -> output` with a linear last layer, in flat storage.
 #[derive(Debug)]
 pub struct Mlp {
-    layers: Vec<nn::Linear>,
+    flat: Tensor,
+    layers: Vec<Layer>,
 }
 
 impl Mlp {
-    /// Builds the layers under `path` (named `l0`, `l1`, ...), PyTorch's default initialisation.
-    pub fn new(path: &nn::Path<'_>, input: i64, hidden: &[i64], output: i64) -> Self {
+    /// A new MLP initialised as PyTorch's `nn.Linear` (weights and biases uniform in
+    /// `±1/sqrt(fan_in)`), drawn from libtorch's generator.
+    pub fn new(input: i64, hidden: &[i64], output: i64) -> Self {
         let mut dims = Vec::with_capacity(hidden.len() + 2);
         dims.push(input);
         dims.extend_from_slice(hidden);
         dims.push(output);
-        let layers = dims
-            .windows(2)
-            .enumerate()
-            .map(|(i, w)| nn::linear(path / format!("l{i}"), w[0], w[1], Default::default()))
-            .collect();
-        Self { layers }
+        let mut layers = Vec::with_capacity(dims.len() - 1);
+        let mut offset = 0;
+        for w in dims.windows(2) {
+            let (i, o) = (w[0], w[1]);
+            layers.push(Layer { input: i, output: o, weight_offset: offset, bias_offset: offset + i * o });
+            offset += i * o + o;
+        }
+        let flat = Tensor::zeros([offset], (Kind::Float, Device::Cpu));
+        tch::no_grad(|| {
+            for l in &layers {
+                let bound = 1.0 / (l.input as f64).sqrt();
+                let _ = flat.narrow(0, l.weight_offset, l.input * l.output).uniform_(-bound, bound);
+                let _ = flat.narrow(0, l.bias_offset, l.output).uniform_(-bound, bound);
+            }
+        });
+        Self { flat: flat.set_requires_grad(true), layers }
     }
-}
 
-impl Module for Mlp {
-    fn forward(&self, xs: &Tensor) -> Tensor {
-        let last = self.layers.len() - 1;
-        let mut x = self.layers[0].forward(xs);
-        for (i, l) in self.layers.iter().enumerate().skip(1) {
-            x = l.forward(&x.relu());
-            debug_assert!(i <= last);
+    /// The flat parameter tensor (a leaf that requires grad).
+    pub fn flat(&self) -> &Tensor {
+        &self.flat
+    }
+
+    /// Number of parameters.
+    pub fn numel(&self) -> i64 {
+        self.flat.size()[0]
+    }
+
+    fn weight(&self, l: &Layer) -> Tensor {
+        self.flat.narrow(0, l.weight_offset, l.input * l.output).view([l.output, l.input])
+    }
+
+    fn bias(&self, l: &Layer) -> Tensor {
+        self.flat.narrow(0, l.bias_offset, l.output)
+    }
+
+    /// Forward pass.
+    pub fn forward(&self, xs: &Tensor) -> Tensor {
+        let mut x = xs.shallow_clone();
+        for (k, l) in self.layers.iter().enumerate() {
+            if k > 0 {
+                x = x.relu();
+            }
+            x = x.linear(&self.weight(l), Some(self.bias(l)));
         }
         x
+    }
+
+    /// Per-layer parameters as PyTorch names them (`l0.weight`, `l0.bias`, ...), detached copies.
+    pub fn named_parameters(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::with_capacity(2 * self.layers.len());
+        for (k, l) in self.layers.iter().enumerate() {
+            out.push((format!("l{k}.weight"), self.weight(l).detach().copy()));
+            out.push((format!("l{k}.bias"), self.bias(l).detach().copy()));
+        }
+        out
+    }
+
+    /// Loads per-layer parameters named as by [`Mlp::named_parameters`]; `get` looks one up.
+    pub fn load_named(&self, get: &dyn Fn(&str) -> Option<Tensor>) -> Result<(), String> {
+        for (k, l) in self.layers.iter().enumerate() {
+            for (name, dst) in [(format!("l{k}.weight"), self.weight(l)), (format!("l{k}.bias"), self.bias(l))] {
+                let src = get(&name).ok_or_else(|| format!("missing tensor `{name}`"))?;
+                if src.size() != dst.size() {
+                    return Err(format!("tensor `{name}` has shape {:?}, expected {:?}", src.size(), dst.size()));
+                }
+                let mut dst = dst;
+                tch::no_grad(|| dst.copy_(&src));
+            }
+        }
+        Ok(())
+    }
+
+    /// Copies all parameters from a network of the same shape.
+    pub fn copy_from(&self, other: &Mlp) {
+        debug_assert_eq!(self.flat.size(), other.flat.size());
+        let mut f = self.flat.shallow_clone();
+        tch::no_grad(|| f.copy_(&other.flat));
+    }
+
+    /// Polyak averaging `self <- (1 - tau) self + tau other`.
+    pub fn soft_update_from(&self, other: &Mlp, tau: f64) {
+        let mut f = self.flat.shallow_clone();
+        tch::no_grad(|| {
+            let _ = f.lerp_(&other.flat, tau);
+        });
     }
 }
 
@@ -48,15 +131,14 @@ pub fn squash_to_limits(tanh_out: &Tensor, v_max: f64, omega_max: f64) -> Tensor
 /// Deterministic policy `a = tanh(mlp(s))`.
 #[derive(Debug)]
 pub struct Actor {
-    mlp: Mlp,
+    /// Its MLP.
+    pub mlp: Mlp,
 }
 
 impl Actor {
-    /// Under `path`.
-    pub fn new(path: &nn::Path<'_>, obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
-        Self {
-            mlp: Mlp::new(path, obs_dim, hidden, act_dim),
-        }
+    /// A new actor.
+    pub fn new(obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
+        Self { mlp: Mlp::new(obs_dim, hidden, act_dim) }
     }
 
     /// Actions in [-1, 1].
@@ -68,15 +150,14 @@ impl Actor {
 /// `Q(s, a) = mlp([s, a])`.
 #[derive(Debug)]
 pub struct Critic {
-    mlp: Mlp,
+    /// Its MLP.
+    pub mlp: Mlp,
 }
 
 impl Critic {
-    /// Under `path`.
-    pub fn new(path: &nn::Path<'_>, obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
-        Self {
-            mlp: Mlp::new(path, obs_dim + act_dim, hidden, 1),
-        }
+    /// A new critic.
+    pub fn new(obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
+        Self { mlp: Mlp::new(obs_dim + act_dim, hidden, 1) }
     }
 
     /// Q values, shape `[batch, 1]`.
@@ -88,7 +169,8 @@ impl Critic {
 /// SAC's tanh-squashed Gaussian policy: the MLP outputs mean and log-std per action dimension.
 #[derive(Debug)]
 pub struct GaussianActor {
-    mlp: Mlp,
+    /// Its MLP.
+    pub mlp: Mlp,
     act_dim: i64,
 }
 
@@ -97,12 +179,9 @@ const LOG_STD_MIN: f64 = -5.0;
 const LOG_STD_MAX: f64 = 2.0;
 
 impl GaussianActor {
-    /// Under `path`.
-    pub fn new(path: &nn::Path<'_>, obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
-        Self {
-            mlp: Mlp::new(path, obs_dim, hidden, 2 * act_dim),
-            act_dim,
-        }
+    /// A new Gaussian actor.
+    pub fn new(obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
+        Self { mlp: Mlp::new(obs_dim, hidden, 2 * act_dim), act_dim }
     }
 
     fn mean_log_std(&self, obs: &Tensor) -> (Tensor, Tensor) {

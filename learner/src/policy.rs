@@ -5,8 +5,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use safetensors::tensor::{Dtype, TensorView};
-use tch::nn::VarStore;
-use tch::{Device, Tensor};
+use tch::Tensor;
 
 use crate::acr::ObsLayout;
 use crate::agent::ACT_DIM;
@@ -79,7 +78,6 @@ pub struct PolicyNet {
     algo: Algo,
     layout: ObsLayout,
     hidden: Vec<i64>,
-    vs: VarStore,
     net: Net,
 }
 
@@ -112,64 +110,31 @@ impl PolicyNet {
         let layout: ObsLayout =
             serde_json::from_str(field("layout")?).map_err(|e| ck(path, format!("layout: {e}")))?;
         let policy = Self::new(algo, &hidden, layout);
-        let tensors: HashMap<String, Tensor> = Tensor::read_safetensors(path)
-            .map_err(|e| ck(path, e.to_string()))?
-            .into_iter()
-            .collect();
-        for (name, mut t) in policy.vs.variables() {
-            let src = tensors
-                .get(&name)
-                .ok_or_else(|| ck(path, format!("missing tensor `{name}`")))?;
-            if src.size() != t.size() {
-                return Err(ck(
-                    path,
-                    format!(
-                        "tensor `{name}` has shape {:?}, expected {:?}",
-                        src.size(),
-                        t.size()
-                    ),
-                ));
-            }
-            tch::no_grad(|| t.copy_(src));
-        }
+        let tensors: Vec<(String, Tensor)> = Tensor::read_safetensors(path).map_err(|e| ck(path, e.to_string()))?;
+        policy.set_parameters(&tensors).map_err(|e| ck(path, e.to_string()))?;
         Ok(policy)
     }
 
     /// An untrained policy of the given shape (weights to be filled by [`PolicyNet::set_parameters`]).
     pub fn new(algo: Algo, hidden: &[i64], layout: ObsLayout) -> Self {
-        let vs = VarStore::new(Device::Cpu);
         let (d, a) = (layout.obs_dim() as i64, ACT_DIM as i64);
         let net = if algo == Algo::Sac {
-            Net::Gaussian(GaussianActor::new(&(vs.root() / "pi"), d, hidden, a))
+            Net::Gaussian(GaussianActor::new(d, hidden, a))
         } else {
-            Net::Deterministic(Actor::new(&(vs.root() / "pi"), d, hidden, a))
+            Net::Deterministic(Actor::new(d, hidden, a))
         };
-        Self {
-            algo,
-            layout,
-            hidden: hidden.to_vec(),
-            vs,
-            net,
-        }
+        Self { algo, layout, hidden: hidden.to_vec(), net }
     }
 
-    /// Copies named parameters in (as produced by `Agent::actor_parameters`).
-    pub fn set_parameters(&mut self, params: &[(String, Tensor)]) -> Result<(), LearnerError> {
+    /// Copies named parameters in (`pi.l0.weight`, ..., as produced by `Agent::actor_parameters`).
+    pub fn set_parameters(&self, params: &[(String, Tensor)]) -> Result<(), LearnerError> {
         let src: HashMap<&str, &Tensor> = params.iter().map(|(n, t)| (n.as_str(), t)).collect();
-        for (name, mut t) in self.vs.variables() {
-            let s = src
-                .get(name.as_str())
-                .ok_or_else(|| LearnerError::Input(format!("missing parameter `{name}`")))?;
-            if s.size() != t.size() {
-                return Err(LearnerError::Input(format!(
-                    "parameter `{name}` has shape {:?}, expected {:?}",
-                    s.size(),
-                    t.size()
-                )));
-            }
-            tch::no_grad(|| t.copy_(s));
-        }
-        Ok(())
+        let mlp = match &self.net {
+            Net::Deterministic(a) => &a.mlp,
+            Net::Gaussian(a) => &a.mlp,
+        };
+        mlp.load_named(&|name| src.get(format!("pi.{name}").as_str()).map(|t| t.shallow_clone()))
+            .map_err(LearnerError::Input)
     }
 
     /// The algorithm that trained it.

@@ -1,7 +1,7 @@
 //! Integration tests of the learner crate; the first proves libtorch is linked and computes.
 
+use acrnav_learner::adam::Adam;
 use acrnav_learner::net::{Mlp, squash_to_limits};
-use tch::nn::{self, Module, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
 #[test]
@@ -15,9 +15,8 @@ fn libtorch_computes_a_matrix_product() {
 #[test]
 fn an_mlp_fits_a_line_with_adam() {
     tch::manual_seed(0);
-    let vs = nn::VarStore::new(Device::Cpu);
-    let net = Mlp::new(&vs.root(), 1, &[32, 32], 1);
-    let mut opt = nn::Adam::default().build(&vs, 1e-2).expect("adam");
+    let net = Mlp::new(1, &[32, 32], 1);
+    let mut opt = Adam::new(vec![("flat".into(), net.flat().shallow_clone())], 1e-2);
     let x = Tensor::linspace(-1.0, 1.0, 64, (Kind::Float, Device::Cpu)).unsqueeze(1);
     let y = &x * 3.0 - 0.5;
     let loss_of = |net: &Mlp| {
@@ -29,7 +28,9 @@ fn an_mlp_fits_a_line_with_adam() {
     let before = loss_of(&net);
     for _ in 0..300 {
         let loss = (net.forward(&x) - &y).square().mean(Kind::Float);
-        opt.backward_step(&loss);
+        opt.zero_grad();
+        loss.backward();
+        opt.step();
     }
     let after = loss_of(&net);
     assert!(after < before * 0.01, "loss went from {before} to {after}");
