@@ -32,6 +32,10 @@ pub struct TrainArgs {
     /// Run directory (default runs/<algo>-seed<seed>).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// libtorch intra-op threads for this run (0 = libtorch's default, one per core). Two runs side
+    /// by side on a 2-core machine do best with 1 each.
+    #[arg(long, default_value_t = 0)]
+    pub threads: i32,
     /// Continue the run in this directory from its checkpoint (other options are ignored,
     /// except --steps and --minutes, which extend the budget).
     #[arg(long)]
@@ -40,6 +44,9 @@ pub struct TrainArgs {
 
 /// Runs training.
 pub fn run(args: &TrainArgs) -> Result<()> {
+    if args.threads > 0 {
+        tch::set_num_threads(args.threads);
+    }
     let mut trainer = if let Some(dir) = &args.resume {
         let mut t = Trainer::resume(dir).with_context(|| format!("resuming {}", dir.display()))?;
         if args.steps.is_some() || args.minutes.is_some() {

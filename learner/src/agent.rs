@@ -16,7 +16,7 @@ use crate::acr::{ObsLayout, acr_terms};
 use crate::adam::Adam;
 use crate::config::{AgentConfig, Algo};
 use crate::error::LearnerError;
-use crate::net::{Actor, Critic, GaussianActor};
+use crate::net::{Actor, Critics, GaussianActor};
 
 /// Action dimension: (v, omega).
 pub const ACT_DIM: usize = 2;
@@ -127,10 +127,8 @@ pub struct Agent {
     cfg: AgentConfig,
     layout: ObsLayout,
     policy: Policy,
-    q1: Critic,
-    q2: Option<Critic>,
-    tq1: Critic,
-    tq2: Option<Critic>,
+    critics: Critics,
+    target_critics: Critics,
     actor_opt: Adam,
     critic_opt: Adam,
     rng: ChaCha8Rng,
@@ -156,20 +154,11 @@ impl Agent {
         let obs_dim = layout.obs_dim() as i64;
         let act = ACT_DIM as i64;
         let h = cfg.hidden.clone();
-        let twin = algo != Algo::Ddpg;
-        let q1 = Critic::new(obs_dim, &h, act);
-        let q2 = twin.then(|| Critic::new(obs_dim, &h, act));
-        let tq1 = Critic::new(obs_dim, &h, act);
-        tq1.mlp.copy_from(&q1.mlp);
-        let tq2 = q2.as_ref().map(|q| {
-            let t = Critic::new(obs_dim, &h, act);
-            t.mlp.copy_from(&q.mlp);
-            t
-        });
-        let mut critic_params = vec![("q1".to_owned(), q1.mlp.flat().shallow_clone())];
-        if let Some(q2) = &q2 {
-            critic_params.push(("q2".to_owned(), q2.mlp.flat().shallow_clone()));
-        }
+        let members = if algo == Algo::Ddpg { 1 } else { 2 };
+        let critics = Critics::new(members, obs_dim, &h, act);
+        let target_critics = Critics::new(members, obs_dim, &h, act);
+        target_critics.copy_from(&critics);
+        let critic_params = vec![("critics".to_owned(), critics.flat().shallow_clone())];
         let (policy, actor_flat) = if algo == Algo::Sac {
             let actor = GaussianActor::new(obs_dim, &h, act);
             let flat = actor.mlp.flat().shallow_clone();
@@ -190,10 +179,8 @@ impl Agent {
             algo,
             layout,
             policy,
-            q1,
-            q2,
-            tq1,
-            tq2,
+            critics,
+            target_critics,
             actor_opt,
             critic_opt,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xA5A5_5A5A_F00D_BEEF),
@@ -236,12 +223,12 @@ impl Agent {
 
     /// The critics' flat parameter tensors.
     pub fn critic_flats(&self) -> Vec<Tensor> {
-        std::iter::once(&self.q1).chain(&self.q2).map(|q| q.mlp.flat().shallow_clone()).collect()
+        (0..self.critics.members()).map(|k| self.critics.member_flat(k)).collect()
     }
 
     /// The target critics' flat parameter tensors.
     pub fn target_critic_flats(&self) -> Vec<Tensor> {
-        std::iter::once(&self.tq1).chain(&self.tq2).map(|q| q.mlp.flat().shallow_clone()).collect()
+        (0..self.target_critics.members()).map(|k| self.target_critics.member_flat(k)).collect()
     }
 
     /// The target actor's flat parameters (deterministic algorithms).
@@ -296,11 +283,10 @@ impl Agent {
     }
 
     fn critic_step(&mut self, batch: &TensorBatch, target: &Tensor) -> UpdateStats {
-        let q1 = self.q1.forward(&batch.obs, &batch.actions);
-        let mut loss = (&q1 - target).square().mean(Kind::Float);
-        if let Some(q2) = &self.q2 {
-            loss += (q2.forward(&batch.obs, &batch.actions) - target).square().mean(Kind::Float);
-        }
+        // [members, batch, 1] against a [batch, 1] target: the sum over critics of their MSE.
+        let q = self.critics.forward_all(&batch.obs, &batch.actions);
+        let loss = (&q - target).square().mean(Kind::Float) * self.critics.members() as f64;
+        let q1 = q.select(0, 0);
         self.critic_opt.zero_grad();
         loss.backward();
         self.critic_opt.step();
@@ -314,16 +300,11 @@ impl Agent {
 
     /// Turns the critics' parameter gradients off (actor updates need only input gradients) or on.
     fn set_critic_grad(&self, on: bool) {
-        for q in std::iter::once(&self.q1).chain(&self.q2) {
-            let _ = q.mlp.flat().set_requires_grad(on);
-        }
+        let _ = self.critics.flat().set_requires_grad(on);
     }
 
     fn soft_update_critics(&self, tau: f64) {
-        self.tq1.mlp.soft_update_from(&self.q1.mlp, tau);
-        if let (Some(t), Some(q)) = (&self.tq2, &self.q2) {
-            t.mlp.soft_update_from(&q.mlp, tau);
-        }
+        self.target_critics.soft_update_from(&self.critics, tau);
     }
 
     fn update_deterministic(&mut self, batch: &TensorBatch) -> UpdateStats {
@@ -341,10 +322,7 @@ impl Agent {
             if let Some(noise) = &noise {
                 next_a = (next_a + noise).clamp(-1.0, 1.0);
             }
-            let mut q = self.tq1.forward(&batch.next_obs, &next_a);
-            if let Some(tq2) = &self.tq2 {
-                q = q.minimum(&tq2.forward(&batch.next_obs, &next_a));
-            }
+            let q = self.target_critics.forward_all(&batch.next_obs, &next_a).amin(0, false);
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * q
         });
         let mut stats = self.critic_step(batch, &target_q);
@@ -354,7 +332,7 @@ impl Agent {
         let Policy::Deterministic { actor, target } = &self.policy else { unreachable!("deterministic policy") };
         self.set_critic_grad(false);
         let a = actor.forward(&batch.obs);
-        let q_loss = -self.q1.forward(&batch.obs, &a).mean(Kind::Float);
+        let q_loss = -self.critics.forward_member(0, &batch.obs, &a).mean(Kind::Float);
         let loss = if self.algo == Algo::AcrTd3 {
             let terms = acr_terms(&batch.obs, &a, &self.layout, &self.cfg.acr);
             stats.acr_smooth = Some(scalar(&terms.smooth));
@@ -384,10 +362,7 @@ impl Agent {
         let alpha = log_alpha.exp().detach();
         let target_q = tch::no_grad(|| {
             let (na, nlogp) = actor.sample(&batch.next_obs, &eps_next);
-            let mut q = self.tq1.forward(&batch.next_obs, &na);
-            if let Some(tq2) = &self.tq2 {
-                q = q.minimum(&tq2.forward(&batch.next_obs, &na));
-            }
+            let q = self.target_critics.forward_all(&batch.next_obs, &na).amin(0, false);
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * (q - &alpha * nlogp)
         });
         let mut stats = self.critic_step(batch, &target_q);
@@ -397,10 +372,7 @@ impl Agent {
             unreachable!("gaussian policy")
         };
         let (a, logp) = actor.sample(&batch.obs, &eps);
-        let mut q = self.q1.forward(&batch.obs, &a);
-        if let Some(q2) = &self.q2 {
-            q = q.minimum(&q2.forward(&batch.obs, &a));
-        }
+        let q = self.critics.forward_all(&batch.obs, &a).amin(0, false);
         let loss = (&alpha * &logp - q).mean(Kind::Float);
         self.actor_opt.zero_grad();
         loss.backward();

@@ -166,6 +166,112 @@ impl Critic {
     }
 }
 
+/// `M` critics `Q_k(s, a)` of identical shape evaluated together with batched matrix products
+/// (one `baddbmm` per layer for all members instead of one `addmm` per member). Parameters are one
+/// flat tensor, member-major: member `k` owns `flat[k P .. (k + 1) P]`, its layers stored as
+/// `[in, out]` weights then `[out]` biases.
+#[derive(Debug)]
+pub struct Critics {
+    flat: Tensor,
+    members: i64,
+    per_member: i64,
+    layers: Vec<Layer>,
+}
+
+impl Critics {
+    /// `members` critics of `obs_dim + act_dim -> hidden -> 1`, each initialised as `nn.Linear`.
+    pub fn new(members: i64, obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
+        let mut dims = vec![obs_dim + act_dim];
+        dims.extend_from_slice(hidden);
+        dims.push(1);
+        let mut layers = Vec::with_capacity(dims.len() - 1);
+        let mut offset = 0;
+        for w in dims.windows(2) {
+            let (i, o) = (w[0], w[1]);
+            layers.push(Layer { input: i, output: o, weight_offset: offset, bias_offset: offset + i * o });
+            offset += i * o + o;
+        }
+        let flat = Tensor::zeros([members * offset], (Kind::Float, Device::Cpu));
+        tch::no_grad(|| {
+            for k in 0..members {
+                for l in &layers {
+                    let bound = 1.0 / (l.input as f64).sqrt();
+                    let base = k * offset;
+                    let _ = flat.narrow(0, base + l.weight_offset, l.input * l.output).uniform_(-bound, bound);
+                    let _ = flat.narrow(0, base + l.bias_offset, l.output).uniform_(-bound, bound);
+                }
+            }
+        });
+        Self { flat: flat.set_requires_grad(true), members, per_member: offset, layers }
+    }
+
+    /// Number of critics.
+    pub fn members(&self) -> i64 {
+        self.members
+    }
+
+    /// The flat parameter tensor of all members.
+    pub fn flat(&self) -> &Tensor {
+        &self.flat
+    }
+
+    /// Member `k`'s parameters (a view sharing storage).
+    pub fn member_flat(&self, k: i64) -> Tensor {
+        self.flat.narrow(0, k * self.per_member, self.per_member)
+    }
+
+    fn table(&self) -> Tensor {
+        self.flat.view([self.members, self.per_member])
+    }
+
+    /// Q values of every member, `[members, batch, 1]`.
+    pub fn forward_all(&self, obs: &Tensor, act: &Tensor) -> Tensor {
+        let x = Tensor::cat(&[obs, act], 1);
+        let b = x.size()[0];
+        let table = self.table();
+        let mut h = x.unsqueeze(0).expand([self.members, b, x.size()[1]], false);
+        for (k, l) in self.layers.iter().enumerate() {
+            if k > 0 {
+                h = h.relu();
+            }
+            let w = table.narrow(1, l.weight_offset, l.input * l.output).view([self.members, l.input, l.output]);
+            let bias = table.narrow(1, l.bias_offset, l.output).unsqueeze(1);
+            h = bias.baddbmm(&h, &w, 1.0, 1.0);
+        }
+        h
+    }
+
+    /// Q values of member `k` alone, `[batch, 1]`.
+    pub fn forward_member(&self, k: i64, obs: &Tensor, act: &Tensor) -> Tensor {
+        let mut h = Tensor::cat(&[obs, act], 1);
+        let base = k * self.per_member;
+        for (i, l) in self.layers.iter().enumerate() {
+            if i > 0 {
+                h = h.relu();
+            }
+            let w = self.flat.narrow(0, base + l.weight_offset, l.input * l.output).view([l.input, l.output]);
+            let bias = self.flat.narrow(0, base + l.bias_offset, l.output);
+            h = bias.addmm(&h, &w);
+        }
+        h
+    }
+
+    /// Copies all parameters from critics of the same shape.
+    pub fn copy_from(&self, other: &Critics) {
+        debug_assert_eq!(self.flat.size(), other.flat.size());
+        let mut f = self.flat.shallow_clone();
+        tch::no_grad(|| f.copy_(&other.flat));
+    }
+
+    /// Polyak averaging `self <- (1 - tau) self + tau other`.
+    pub fn soft_update_from(&self, other: &Critics, tau: f64) {
+        let mut f = self.flat.shallow_clone();
+        tch::no_grad(|| {
+            let _ = f.lerp_(&other.flat, tau);
+        });
+    }
+}
+
 /// SAC's tanh-squashed Gaussian policy: the MLP outputs mean and log-std per action dimension.
 #[derive(Debug)]
 pub struct GaussianActor {

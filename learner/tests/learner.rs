@@ -1,4 +1,22 @@
-//! Integration tests of the learner crate; the first proves libtorch is linked and computes.
+//! Integration tests of the learner crate, one binary: libtorch and the networks here, then the
+//! regulariser, the agents' updates, checkpoints, the policy file, configuration and a short
+//! end-to-end learning run in the modules below.
+
+#[path = "learner/common.rs"]
+mod common;
+
+#[path = "learner/acr.rs"]
+mod acr;
+#[path = "learner/agent.rs"]
+mod agent;
+#[path = "learner/checkpoint.rs"]
+mod checkpoint;
+#[path = "learner/config.rs"]
+mod config;
+#[path = "learner/learning.rs"]
+mod learning;
+#[path = "learner/policy.rs"]
+mod policy;
 
 use acrnav_learner::adam::Adam;
 use acrnav_learner::net::{Mlp, squash_to_limits};

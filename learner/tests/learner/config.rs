@@ -1,0 +1,99 @@
+//! Training configuration from TOML: unknown keys and out-of-range values are refused with the
+//! key named, and the defaults are the paper's Table 1.
+
+use acrnav_learner::train::TrainConfig;
+use acrnav_learner::{Algo, LearnerError};
+
+fn parse(text: &str) -> Result<TrainConfig, LearnerError> {
+    TrainConfig::from_toml_str(text, "test.toml")
+}
+
+#[test]
+fn unknown_keys_are_refused_with_the_key_named() {
+    for (section, key) in [
+        ("agent", "learning_rate"),
+        ("agent.acr", "smoothness"),
+        ("agent.sac", "alpha0"),
+        ("train", "total_steps"),
+        ("env.lidar", "rays"),
+        ("env.robot", "vmax"),
+    ] {
+        let text = format!("algo = \"acr-td3\"\n[{section}]\n{key} = 1\n");
+        match parse(&text) {
+            Ok(_) => panic!("[{section}] {key} was accepted"),
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(
+                    msg.contains(key) && msg.contains("test.toml"),
+                    "[{section}] {key}: error should name the key and the document: {msg}"
+                );
+            }
+        }
+    }
+    let msg = parse("algo = \"acr-td3\"\nepochs = 3\n")
+        .expect_err("top-level unknown key")
+        .to_string();
+    assert!(msg.contains("epochs"), "{msg}");
+}
+
+#[test]
+fn out_of_range_values_name_their_field() {
+    for (text, field) in [
+        ("[agent]\ngamma = 1.5", "agent.gamma"),
+        ("[agent]\ntau = 0.0", "agent.tau"),
+        ("[agent]\nhidden = []", "agent.hidden"),
+        ("[agent.acr]\nsmooth_coef = -1.0", "agent.acr.smooth_coef"),
+        ("[agent.sac]\ninit_alpha = 0.0", "agent.sac.init_alpha"),
+        ("[train]\nnum_envs = 0", "train.num_envs"),
+    ] {
+        match parse(&format!("algo = \"acr-td3\"\n{text}\n")) {
+            Err(LearnerError::Config { field: got, message }) => {
+                assert_eq!(got, field, "`{text}`: {message}");
+            }
+            other => panic!("`{text}`: expected a config error on {field}, got {other:?}"),
+        }
+        let msg = parse(&format!("algo = \"acr-td3\"\n{text}\n"))
+            .expect_err("refused")
+            .to_string();
+        assert!(msg.contains(field), "the message names {field}: {msg}");
+    }
+}
+
+#[test]
+fn an_unknown_algorithm_is_refused() {
+    let msg = parse("algo = \"ppo\"\n").expect_err("ppo").to_string();
+    assert!(msg.contains("ppo"), "{msg}");
+}
+
+#[test]
+fn defaults_are_the_papers_table_1() {
+    let cfg = parse("algo = \"acr-td3\"\n").expect("minimal config");
+    assert_eq!(cfg.algo, Algo::AcrTd3);
+    let a = &cfg.agent;
+    assert_eq!(a.actor_lr, 5e-4, "actor learning rate");
+    assert_eq!(a.critic_lr, 5e-4, "critic learning rate");
+    assert_eq!(a.gamma, 0.97, "discount");
+    assert_eq!(a.tau, 0.001, "soft update rate");
+    assert_eq!(a.batch_size, 256, "batch size");
+    assert_eq!(cfg.train.replay_capacity, 2_000_000, "replay capacity");
+    let layout = cfg.layout();
+    assert_eq!(
+        (layout.sectors, layout.range_max, layout.v_max, layout.omega_max),
+        (40, 3.5, 0.5, 2.0),
+        "observation layout of the default simulator"
+    );
+    assert!((layout.dt - 0.1).abs() < 1e-6, "control step {}", layout.dt);
+    assert_eq!(cfg, TrainConfig::new(Algo::AcrTd3), "TOML and code defaults agree");
+}
+
+#[test]
+fn a_written_config_reads_back_equal() {
+    // Trainer::create writes config.toml this way and Trainer::resume reads it back.
+    let mut cfg = TrainConfig::new(Algo::Sac);
+    cfg.agent.sac.target_entropy = Some(-1.5);
+    cfg.agent.hidden = vec![64, 32];
+    cfg.train.eval_scenarios = vec!["env1".into()];
+    let text = toml::to_string_pretty(&cfg).expect("serialise");
+    let back = parse(&text).expect("parse what was written");
+    assert_eq!(back, cfg, "round trip through:\n{text}");
+}

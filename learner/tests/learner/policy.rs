@@ -1,0 +1,190 @@
+//! The inference policy file: export, load, identical actions, refusal of other files and of bad
+//! observations, and evaluation of a fixed policy being reproducible.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use acrnav_learner::eval::{EpisodeRecord, evaluate};
+use acrnav_learner::{Agent, Algo, LearnerError, PolicyNet};
+use acrnav_sim::{EnvConfig, Scenario};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::Tensor;
+
+use super::common::{LAYOUT, OBS_DIM, random_batches, random_obs, small_config, torch_rng_lock};
+
+fn trained(algo: Algo, seed: u64) -> Agent {
+    let mut a = {
+        let _guard = torch_rng_lock();
+        Agent::new(algo, small_config(), LAYOUT, seed).expect("valid config")
+    };
+    for b in &random_batches(seed + 100, 4, 64) {
+        let _ = a.update(b);
+    }
+    a
+}
+
+fn load(path: &Path) -> Result<PolicyNet, LearnerError> {
+    let _guard = torch_rng_lock();
+    PolicyNet::load(path)
+}
+
+#[test]
+fn an_exported_policy_acts_exactly_as_the_agent() {
+    for algo in [Algo::AcrTd3, Algo::Ddpg, Algo::Sac] {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("policy.safetensors");
+        let mut agent = trained(algo, 40);
+        agent.export_policy(&path).expect("export");
+        let policy = load(&path).expect("load the exported policy");
+        assert_eq!(policy.algo(), algo, "algorithm in the metadata");
+        assert_eq!(policy.layout(), &LAYOUT, "layout in the metadata");
+        assert_eq!(policy.hidden(), &[32, 32], "hidden widths in the metadata");
+
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        for n in [1, 7] {
+            let obs = random_obs(&mut rng, n);
+            let want = agent.act(&obs, false).expect("agent acts");
+            let got = policy.act(&obs).expect("policy acts");
+            assert_eq!(got.len(), 2 * n);
+            assert!(
+                got.iter().all(|a| (-1.0..=1.0).contains(a)),
+                "{algo:?}: actions outside [-1, 1]: {got:?}"
+            );
+            assert_eq!(
+                got, want,
+                "{algo:?}: policy file and agent disagree on {n} observations"
+            );
+        }
+    }
+}
+
+fn assert_refused(path: &Path, expect: &str) {
+    match load(path) {
+        Ok(_) => panic!("{} loaded as a policy", path.display()),
+        Err(e @ LearnerError::Checkpoint { .. }) => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains(&path.display().to_string()) && msg.contains(expect),
+                "error should name {} and say `{expect}`: {msg}",
+                path.display()
+            );
+        }
+        Err(e) => panic!("expected a checkpoint error for {}, got {e}", path.display()),
+    }
+}
+
+#[test]
+fn files_that_are_not_policies_are_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+
+    let random = dir.path().join("random.bin");
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let bytes: Vec<u8> = (0..4096).map(|_| rng.random()).collect();
+    std::fs::write(&random, bytes).expect("write");
+    assert_refused(&random, "not a safetensors file");
+
+    let plain = dir.path().join("plain.safetensors");
+    let t = Tensor::from_slice(&[1.0f32, 2.0, 3.0]);
+    Tensor::write_safetensors(&[("pi.l0.weight", &t)], &plain).expect("write");
+    assert_refused(&plain, "no metadata");
+
+    // An agent checkpoint is a safetensors file too, but not a policy.
+    let agent = trained(Algo::Td3, 43);
+    let ck = dir.path().join("checkpoint");
+    agent.save(&ck).expect("save");
+    assert_refused(&ck.join("agent.safetensors"), "no metadata");
+
+    match load(&dir.path().join("absent.safetensors")) {
+        Err(LearnerError::Io { path, .. }) => assert!(path.ends_with("absent.safetensors")),
+        other => panic!("expected an I/O error for a missing file, got {other:?}"),
+    }
+}
+
+#[test]
+fn bad_observations_are_rejected_as_input_errors() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("policy.safetensors");
+    let mut agent = trained(Algo::AcrTd3, 44);
+    agent.export_policy(&path).expect("export");
+    let policy = load(&path).expect("load");
+    let mut rng = ChaCha8Rng::seed_from_u64(45);
+    let good = random_obs(&mut rng, 2);
+
+    let cases: [(&str, Vec<f32>); 5] = [
+        ("one value short", good[..OBS_DIM - 1].to_vec()),
+        ("one and a half rows", good[..OBS_DIM + OBS_DIM / 2].to_vec()),
+        ("empty", Vec::new()),
+        ("NaN", {
+            let mut o = good.clone();
+            o[OBS_DIM + 3] = f32::NAN;
+            o
+        }),
+        ("infinity", {
+            let mut o = good.clone();
+            o[OBS_DIM - 1] = f32::INFINITY;
+            o
+        }),
+    ];
+    for (what, obs) in &cases {
+        match policy.act(obs) {
+            Err(LearnerError::Input(msg)) => assert!(!msg.is_empty()),
+            other => panic!("{what}: expected LearnerError::Input, got {other:?}"),
+        }
+    }
+    for (what, obs) in &cases[..3] {
+        assert!(
+            matches!(agent.act(obs, false), Err(LearnerError::Input(_))),
+            "{what}: Agent::act should reject the length too"
+        );
+    }
+    assert!(policy.act(&good).is_ok(), "the unmodified rows are fine");
+}
+
+/// The fields of a record that must reproduce.
+fn key(r: &EpisodeRecord) -> impl PartialEq + std::fmt::Debug {
+    (
+        r.outcome,
+        r.steps,
+        r.time.to_bits(),
+        r.path_length.to_bits(),
+        r.episode_return.to_bits(),
+        r.spun,
+        r.goal.map(f32::to_bits),
+    )
+}
+
+#[test]
+fn evaluating_a_fixed_policy_twice_gives_identical_records() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("policy.safetensors");
+    trained(Algo::AcrTd3, 46)
+        .export_policy(&path)
+        .expect("export");
+    let scenario = Arc::new(Scenario::builtin("train").expect("built-in scenario"));
+    let config = Arc::new(EnvConfig::default());
+    let run = |seed: u64| {
+        // A fresh load each time: the file alone fixes the behaviour.
+        let policy = load(&path).expect("load");
+        evaluate(
+            scenario.clone(),
+            config.clone(),
+            6,
+            seed,
+            false,
+            &mut |o| policy.act(o),
+        )
+        .expect("evaluate")
+    };
+    let (a, b) = (run(7), run(7));
+    assert_eq!(a.len(), 6);
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(key(x), key(y), "episode {k} differs between two evaluations");
+    }
+    // The seed matters (the goals are drawn from it), so the comparison above is not vacuous.
+    let c = run(8);
+    assert!(
+        a.iter().zip(&c).any(|(x, y)| x.goal != y.goal),
+        "another seed should draw other goals"
+    );
+}
