@@ -230,9 +230,21 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     }
     let mut md = String::new();
     writeln!(md, "# Learner benchmark\n")?;
-    writeln!(md, "Command: `{}`\n", std::env::args().collect::<Vec<_>>().join(" "))?;
-    writeln!(md, "Machine: {} ({} libtorch threads), libtorch 2.13.0 CPU (PyPI wheel), release build.\n", cpu_model(), tch::get_num_threads())?;
-    writeln!(md, "One update = uniform sample of a 256 batch from a 100,000-transition replay + one critic step; every 2nd update also the actor step (with the ACR terms for ACR-TD3) and the soft target updates. Default network 44-256-256-2 actor, (44+2)-256-256-1 twin critics, Adam.\n")?;
+    writeln!(
+        md,
+        "Command: `{}`\n",
+        std::env::args().collect::<Vec<_>>().join(" ")
+    )?;
+    writeln!(
+        md,
+        "Machine: {} ({} libtorch threads), libtorch 2.13.0 CPU (PyPI wheel), release build.\n",
+        cpu_model(),
+        tch::get_num_threads()
+    )?;
+    writeln!(
+        md,
+        "One update = uniform sample of a 256 batch from a 100,000-transition replay + one critic step; every 2nd update also the actor step (with the ACR terms for ACR-TD3) and the soft target updates. Default network 44-256-256-2 actor, (44+2)-256-256-1 twin critics, Adam.\n"
+    )?;
     writeln!(md, "| implementation | algorithm | updates/s | ms/update |")?;
     writeln!(md, "|---|---|---|---|")?;
     let mut rust_rates = Vec::new();
@@ -250,11 +262,25 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
         let rews: Vec<f32> = (0..n).map(|_| rng.random_range(-20.0..5.0)).collect();
         let term: Vec<bool> = (0..n).map(|_| rng.random_bool(0.02)).collect();
         let trunc = vec![false; n];
-        replay.push_batch(acrnav_replay::TransitionsRef { obs: &obs, actions: &acts, rewards: &rews, next_obs: &next, terminated: &term, truncated: &trunc })?;
+        replay.push_batch(acrnav_replay::TransitionsRef {
+            obs: &obs,
+            actions: &acts,
+            rewards: &rews,
+            next_obs: &next,
+            terminated: &term,
+            truncated: &trunc,
+        })?;
         let mut batch = acrnav_replay::Batch::new(256, d, 2);
         let mut one = |agent: &mut Agent| -> Result<()> {
             replay.sample_into(&mut batch, &mut rng)?;
-            let tb = TensorBatch::from_slices(&batch.obs, &batch.actions, &batch.rewards, &batch.next_obs, &batch.terminated, d)?;
+            let tb = TensorBatch::from_slices(
+                &batch.obs,
+                &batch.actions,
+                &batch.rewards,
+                &batch.next_obs,
+                &batch.terminated,
+                d,
+            )?;
             agent.update(&tb);
             Ok(())
         };
@@ -270,23 +296,49 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
             count += 10;
         }
         let rate = count as f64 / start.elapsed().as_secs_f64();
-        let row = format!("| Rust + tch (acrnav) | {} | {rate:.1} | {:.2} |", algo.display(), 1000.0 / rate);
+        let row = format!(
+            "| Rust + tch (acrnav) | {} | {rate:.1} | {:.2} |",
+            algo.display(),
+            1000.0 / rate
+        );
         println!("{row}");
         writeln!(md, "{row}")?;
         rust_rates.push((algo, rate));
     }
     for p in &args.python {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-        let rate = v.pointer("/updates_per_s").and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
-        let acr = v.pointer("/settings/acr").and_then(serde_json::Value::as_bool).unwrap_or(false);
-        let adam = v.pointer("/settings/adam_impl").and_then(serde_json::Value::as_str).unwrap_or("default");
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+        let rate = v
+            .pointer("/updates_per_s")
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(f64::NAN);
+        let acr = v
+            .pointer("/settings/acr")
+            .and_then(serde_json::Value::as_bool)
+            .unwrap_or(false);
+        let adam = v
+            .pointer("/settings/adam_impl")
+            .and_then(serde_json::Value::as_str)
+            .unwrap_or("default");
         let name = if acr { "ACR-TD3" } else { "TD3" };
-        writeln!(md, "| PyTorch 2.13 Python (CleanRL-style, Adam {adam}) | {name} | {rate:.1} | {:.2} |", 1000.0 / rate)?;
+        writeln!(
+            md,
+            "| PyTorch 2.13 Python (CleanRL-style, Adam {adam}) | {name} | {rate:.1} | {:.2} |",
+            1000.0 / rate
+        )?;
         if adam == "default" {
-            let ours = rust_rates.iter().find(|(a, _)| a.display() == name).map(|x| x.1);
+            let ours = rust_rates
+                .iter()
+                .find(|(a, _)| a.display() == name)
+                .map(|x| x.1);
             if let Some(ours) = ours {
-                writeln!(md, "| **ratio Rust / Python** | {name} | **{:.2}x** | |", ours / rate)?;
+                writeln!(
+                    md,
+                    "| **ratio Rust / Python** | {name} | **{:.2}x** | |",
+                    ours / rate
+                )?;
             }
         }
     }

@@ -101,8 +101,16 @@ pub struct UpdateStats {
 
 #[derive(Debug)]
 enum Policy {
-    Deterministic { actor: Actor, target: Actor },
-    Gaussian { actor: GaussianActor, log_alpha: Tensor, alpha_opt: Adam, target_entropy: f64 },
+    Deterministic {
+        actor: Actor,
+        target: Actor,
+    },
+    Gaussian {
+        actor: GaussianActor,
+        log_alpha: Tensor,
+        alpha_opt: Adam,
+        target_entropy: f64,
+    },
 }
 
 /// Counters and generator position, saved next to the tensors.
@@ -138,7 +146,9 @@ pub struct Agent {
 /// Standard normal noise of `shape` from a Rust generator.
 pub fn randn(rng: &mut impl Rng, shape: [i64; 2]) -> Tensor {
     let n = (shape[0] * shape[1]) as usize;
-    let data: Vec<f32> = (0..n).map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal)).collect();
+    let data: Vec<f32> = (0..n)
+        .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
+        .collect();
     Tensor::from_slice(&data).view(shape)
 }
 
@@ -148,7 +158,12 @@ fn scalar(t: &Tensor) -> f64 {
 
 impl Agent {
     /// A freshly initialised agent; `seed` seeds both libtorch's initialisation and the noise generator.
-    pub fn new(algo: Algo, cfg: AgentConfig, layout: ObsLayout, seed: u64) -> Result<Self, LearnerError> {
+    pub fn new(
+        algo: Algo,
+        cfg: AgentConfig,
+        layout: ObsLayout,
+        seed: u64,
+    ) -> Result<Self, LearnerError> {
         cfg.validate()?;
         tch::manual_seed(seed as i64);
         let obs_dim = layout.obs_dim() as i64;
@@ -162,10 +177,22 @@ impl Agent {
         let (policy, actor_flat) = if algo == Algo::Sac {
             let actor = GaussianActor::new(obs_dim, &h, act);
             let flat = actor.mlp.flat().shallow_clone();
-            let log_alpha = Tensor::from_slice(&[cfg.sac.init_alpha.ln() as f32]).set_requires_grad(true);
-            let alpha_opt = Adam::new(vec![("log_alpha".into(), log_alpha.shallow_clone())], cfg.sac.alpha_lr);
+            let log_alpha =
+                Tensor::from_slice(&[cfg.sac.init_alpha.ln() as f32]).set_requires_grad(true);
+            let alpha_opt = Adam::new(
+                vec![("log_alpha".into(), log_alpha.shallow_clone())],
+                cfg.sac.alpha_lr,
+            );
             let target_entropy = cfg.sac.target_entropy.unwrap_or(-(ACT_DIM as f64));
-            (Policy::Gaussian { actor, log_alpha, alpha_opt, target_entropy }, flat)
+            (
+                Policy::Gaussian {
+                    actor,
+                    log_alpha,
+                    alpha_opt,
+                    target_entropy,
+                },
+                flat,
+            )
         } else {
             let actor = Actor::new(obs_dim, &h, act);
             let target = Actor::new(obs_dim, &h, act);
@@ -223,12 +250,16 @@ impl Agent {
 
     /// The critics' flat parameter tensors.
     pub fn critic_flats(&self) -> Vec<Tensor> {
-        (0..self.critics.members()).map(|k| self.critics.member_flat(k)).collect()
+        (0..self.critics.members())
+            .map(|k| self.critics.member_flat(k))
+            .collect()
     }
 
     /// The target critics' flat parameter tensors.
     pub fn target_critic_flats(&self) -> Vec<Tensor> {
-        (0..self.target_critics.members()).map(|k| self.target_critics.member_flat(k)).collect()
+        (0..self.target_critics.members())
+            .map(|k| self.target_critics.member_flat(k))
+            .collect()
     }
 
     /// The target actor's flat parameters (deterministic algorithms).
@@ -241,7 +272,11 @@ impl Agent {
 
     /// The actor's per-layer parameters (`pi.l0.weight`, ...), detached copies: what a policy file holds.
     pub fn actor_parameters(&self) -> Vec<(String, Tensor)> {
-        self.actor_mlp().named_parameters().into_iter().map(|(n, t)| (format!("pi.{n}"), t)).collect()
+        self.actor_mlp()
+            .named_parameters()
+            .into_iter()
+            .map(|(n, t)| (format!("pi.{n}"), t))
+            .collect()
     }
 
     /// Actions in [-1, 1] for `n` observations (row-major `obs`); with `explore`, Gaussian noise
@@ -249,7 +284,10 @@ impl Agent {
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<Vec<f32>, LearnerError> {
         let d = self.layout.obs_dim();
         if obs.is_empty() || !obs.len().is_multiple_of(d) {
-            return Err(LearnerError::Input(format!("observation length {} is not a multiple of {d}", obs.len())));
+            return Err(LearnerError::Input(format!(
+                "observation length {} is not a multiple of {d}",
+                obs.len()
+            )));
         }
         let n = (obs.len() / d) as i64;
         let x = Tensor::from_slice(obs).view([n, d as i64]);
@@ -257,14 +295,17 @@ impl Agent {
             Policy::Deterministic { actor, .. } => {
                 let a = actor.forward(&x);
                 if explore && self.cfg.exploration_noise > 0.0 {
-                    (a + randn(&mut self.rng, [n, ACT_DIM as i64]) * self.cfg.exploration_noise).clamp(-1.0, 1.0)
+                    (a + randn(&mut self.rng, [n, ACT_DIM as i64]) * self.cfg.exploration_noise)
+                        .clamp(-1.0, 1.0)
                 } else {
                     a
                 }
             }
             Policy::Gaussian { actor, .. } => {
                 if explore {
-                    actor.sample(&x, &randn(&mut self.rng, [n, ACT_DIM as i64])).0
+                    actor
+                        .sample(&x, &randn(&mut self.rng, [n, ACT_DIM as i64]))
+                        .0
                 } else {
                     actor.mode(&x)
                 }
@@ -311,28 +352,43 @@ impl Agent {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.gamma, cfg.reward_scale, cfg.tau);
         let smoothing = self.algo != Algo::Ddpg;
-        let delay = if self.algo == Algo::Ddpg { 1 } else { u64::from(cfg.policy_delay) };
+        let delay = if self.algo == Algo::Ddpg {
+            1
+        } else {
+            u64::from(cfg.policy_delay)
+        };
         let (noise_std, noise_clip) = (cfg.target_noise, cfg.target_noise_clip);
         let n = batch.rewards.size()[0];
-        let Policy::Deterministic { target, .. } = &self.policy else { unreachable!("deterministic policy") };
-        let noise = (smoothing && noise_std > 0.0)
-            .then(|| (randn(&mut self.rng, [n, ACT_DIM as i64]) * noise_std).clamp(-noise_clip, noise_clip));
+        let Policy::Deterministic { target, .. } = &self.policy else {
+            unreachable!("deterministic policy")
+        };
+        let noise = (smoothing && noise_std > 0.0).then(|| {
+            (randn(&mut self.rng, [n, ACT_DIM as i64]) * noise_std).clamp(-noise_clip, noise_clip)
+        });
         let target_q = tch::no_grad(|| {
             let mut next_a = target.forward(&batch.next_obs);
             if let Some(noise) = &noise {
                 next_a = (next_a + noise).clamp(-1.0, 1.0);
             }
-            let q = self.target_critics.forward_all(&batch.next_obs, &next_a).amin(0, false);
+            let q = self
+                .target_critics
+                .forward_all(&batch.next_obs, &next_a)
+                .amin(0, false);
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * q
         });
         let mut stats = self.critic_step(batch, &target_q);
         if !self.updates.is_multiple_of(delay) {
             return stats;
         }
-        let Policy::Deterministic { actor, target } = &self.policy else { unreachable!("deterministic policy") };
+        let Policy::Deterministic { actor, target } = &self.policy else {
+            unreachable!("deterministic policy")
+        };
         self.set_critic_grad(false);
         let a = actor.forward(&batch.obs);
-        let q_loss = -self.critics.forward_member(0, &batch.obs, &a).mean(Kind::Float);
+        let q_loss = -self
+            .critics
+            .forward_member(0, &batch.obs, &a)
+            .mean(Kind::Float);
         let loss = if self.algo == Algo::AcrTd3 {
             let terms = acr_terms(&batch.obs, &a, &self.layout, &self.cfg.acr);
             stats.acr_smooth = Some(scalar(&terms.smooth));
@@ -358,17 +414,31 @@ impl Agent {
         let n = batch.rewards.size()[0];
         let eps_next = randn(&mut self.rng, [n, ACT_DIM as i64]);
         let eps = randn(&mut self.rng, [n, ACT_DIM as i64]);
-        let Policy::Gaussian { actor, log_alpha, .. } = &self.policy else { unreachable!("gaussian policy") };
+        let Policy::Gaussian {
+            actor, log_alpha, ..
+        } = &self.policy
+        else {
+            unreachable!("gaussian policy")
+        };
         let alpha = log_alpha.exp().detach();
         let target_q = tch::no_grad(|| {
             let (na, nlogp) = actor.sample(&batch.next_obs, &eps_next);
-            let q = self.target_critics.forward_all(&batch.next_obs, &na).amin(0, false);
+            let q = self
+                .target_critics
+                .forward_all(&batch.next_obs, &na)
+                .amin(0, false);
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * (q - &alpha * nlogp)
         });
         let mut stats = self.critic_step(batch, &target_q);
 
         self.set_critic_grad(false);
-        let Policy::Gaussian { actor, log_alpha, alpha_opt, target_entropy } = &mut self.policy else {
+        let Policy::Gaussian {
+            actor,
+            log_alpha,
+            alpha_opt,
+            target_entropy,
+        } = &mut self.policy
+        else {
             unreachable!("gaussian policy")
         };
         let (a, logp) = actor.sample(&batch.obs, &eps);
@@ -402,7 +472,10 @@ impl Agent {
     /// (hyperparameters, counters, generator position) into `dir`, each through a temporary file
     /// renamed into place.
     pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
-        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io { path: dir.display().to_string(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
         let mut tensors: Vec<(String, Tensor)> = vec![("actor".into(), self.actor_flat().detach())];
         for (k, t) in self.critic_flats().into_iter().enumerate() {
             tensors.push((format!("critic.q{}", k + 1), t.detach()));
@@ -416,8 +489,14 @@ impl Agent {
         tensors.extend(critic_state);
         let mut alpha_steps = 0;
         match &self.policy {
-            Policy::Deterministic { target, .. } => tensors.push(("target_actor".into(), target.mlp.flat().detach())),
-            Policy::Gaussian { log_alpha, alpha_opt, .. } => {
+            Policy::Deterministic { target, .. } => {
+                tensors.push(("target_actor".into(), target.mlp.flat().detach()))
+            }
+            Policy::Gaussian {
+                log_alpha,
+                alpha_opt,
+                ..
+            } => {
                 tensors.push(("log_alpha".into(), log_alpha.detach()));
                 let (s, steps) = alpha_opt.state("opt.alpha.");
                 tensors.extend(s);
@@ -427,7 +506,10 @@ impl Agent {
         let weights = dir.join("agent.safetensors");
         let tmp = dir.join("agent.safetensors.tmp");
         Tensor::write_safetensors(&tensors, &tmp)?;
-        std::fs::rename(&tmp, &weights).map_err(|source| LearnerError::Io { path: weights.display().to_string(), source })?;
+        std::fs::rename(&tmp, &weights).map_err(|source| LearnerError::Io {
+            path: weights.display().to_string(),
+            source,
+        })?;
         let state = AgentState {
             algo: self.algo,
             config: self.cfg.clone(),
@@ -447,22 +529,37 @@ impl Agent {
     /// Restores an agent written by [`Agent::save`].
     pub fn load(dir: &Path) -> Result<Self, LearnerError> {
         let json_path = dir.join("agent.json");
-        let text = std::fs::read_to_string(&json_path)
-            .map_err(|source| LearnerError::Io { path: json_path.display().to_string(), source })?;
-        let ck = |message: String| LearnerError::Checkpoint { path: json_path.display().to_string(), message };
+        let text = std::fs::read_to_string(&json_path).map_err(|source| LearnerError::Io {
+            path: json_path.display().to_string(),
+            source,
+        })?;
+        let ck = |message: String| LearnerError::Checkpoint {
+            path: json_path.display().to_string(),
+            message,
+        };
         let state: AgentState = serde_json::from_str(&text).map_err(|e| ck(e.to_string()))?;
         let mut agent = Agent::new(state.algo, state.config.clone(), state.layout, 0)?;
         let weights = dir.join("agent.safetensors");
         let tensors: HashMap<String, Tensor> = Tensor::read_safetensors(&weights)
-            .map_err(|e| LearnerError::Checkpoint { path: weights.display().to_string(), message: e.to_string() })?
+            .map_err(|e| LearnerError::Checkpoint {
+                path: weights.display().to_string(),
+                message: e.to_string(),
+            })?
             .into_iter()
             .collect();
-        let wk = |message: String| LearnerError::Checkpoint { path: weights.display().to_string(), message };
+        let wk = |message: String| LearnerError::Checkpoint {
+            path: weights.display().to_string(),
+            message,
+        };
         let get = |k: &str| tensors.get(k).map(Tensor::shallow_clone);
         let fill = |key: &str, dst: Tensor| -> Result<(), LearnerError> {
             let src = get(key).ok_or_else(|| wk(format!("missing tensor `{key}`")))?;
             if src.size() != dst.size() {
-                return Err(wk(format!("tensor `{key}` has shape {:?}, expected {:?}", src.size(), dst.size())));
+                return Err(wk(format!(
+                    "tensor `{key}` has shape {:?}, expected {:?}",
+                    src.size(),
+                    dst.size()
+                )));
             }
             let mut dst = dst;
             tch::no_grad(|| dst.copy_(&src));
@@ -475,16 +572,32 @@ impl Agent {
         for (k, t) in agent.target_critic_flats().into_iter().enumerate() {
             fill(&format!("target_critic.q{}", k + 1), t)?;
         }
-        agent.actor_opt.restore("opt.actor.", state.actor_steps, &get).map_err(wk)?;
-        agent.critic_opt.restore("opt.critic.", state.critic_steps, &get).map_err(wk)?;
+        agent
+            .actor_opt
+            .restore("opt.actor.", state.actor_steps, &get)
+            .map_err(wk)?;
+        agent
+            .critic_opt
+            .restore("opt.critic.", state.critic_steps, &get)
+            .map_err(wk)?;
         if let Some(t) = agent.target_actor_flat() {
             fill("target_actor", t)?;
         }
-        if let Policy::Gaussian { log_alpha, alpha_opt, .. } = &mut agent.policy {
+        if let Policy::Gaussian {
+            log_alpha,
+            alpha_opt,
+            ..
+        } = &mut agent.policy
+        {
             fill("log_alpha", log_alpha.shallow_clone())?;
-            alpha_opt.restore("opt.alpha.", state.alpha_steps, &get).map_err(wk)?;
+            alpha_opt
+                .restore("opt.alpha.", state.alpha_steps, &get)
+                .map_err(wk)?;
         }
-        let word_pos: u128 = state.rng_word_pos.parse().map_err(|e| ck(format!("rng_word_pos: {e}")))?;
+        let word_pos: u128 = state
+            .rng_word_pos
+            .parse()
+            .map_err(|e| ck(format!("rng_word_pos: {e}")))?;
         let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
         rng.set_stream(state.rng_stream);
         rng.set_word_pos(word_pos);
@@ -495,7 +608,13 @@ impl Agent {
 
     /// Writes the inference policy alone (actor weights plus metadata) as one safetensors file.
     pub fn export_policy(&self, path: &Path) -> Result<(), LearnerError> {
-        crate::policy::write_policy(path, self.algo, &self.cfg.hidden, &self.layout, &self.actor_parameters())
+        crate::policy::write_policy(
+            path,
+            self.algo,
+            &self.cfg.hidden,
+            &self.layout,
+            &self.actor_parameters(),
+        )
     }
 }
 

@@ -36,18 +36,30 @@ impl Mlp {
         let mut offset = 0;
         for w in dims.windows(2) {
             let (i, o) = (w[0], w[1]);
-            layers.push(Layer { input: i, output: o, weight_offset: offset, bias_offset: offset + i * o });
+            layers.push(Layer {
+                input: i,
+                output: o,
+                weight_offset: offset,
+                bias_offset: offset + i * o,
+            });
             offset += i * o + o;
         }
         let flat = Tensor::zeros([offset], (Kind::Float, Device::Cpu));
         tch::no_grad(|| {
             for l in &layers {
                 let bound = 1.0 / (l.input as f64).sqrt();
-                let _ = flat.narrow(0, l.weight_offset, l.input * l.output).uniform_(-bound, bound);
-                let _ = flat.narrow(0, l.bias_offset, l.output).uniform_(-bound, bound);
+                let _ = flat
+                    .narrow(0, l.weight_offset, l.input * l.output)
+                    .uniform_(-bound, bound);
+                let _ = flat
+                    .narrow(0, l.bias_offset, l.output)
+                    .uniform_(-bound, bound);
             }
         });
-        Self { flat: flat.set_requires_grad(true), layers }
+        Self {
+            flat: flat.set_requires_grad(true),
+            layers,
+        }
     }
 
     /// The flat parameter tensor (a leaf that requires grad).
@@ -61,7 +73,9 @@ impl Mlp {
     }
 
     fn weight(&self, l: &Layer) -> Tensor {
-        self.flat.narrow(0, l.weight_offset, l.input * l.output).view([l.output, l.input])
+        self.flat
+            .narrow(0, l.weight_offset, l.input * l.output)
+            .view([l.output, l.input])
     }
 
     fn bias(&self, l: &Layer) -> Tensor {
@@ -93,10 +107,17 @@ impl Mlp {
     /// Loads per-layer parameters named as by [`Mlp::named_parameters`]; `get` looks one up.
     pub fn load_named(&self, get: &dyn Fn(&str) -> Option<Tensor>) -> Result<(), String> {
         for (k, l) in self.layers.iter().enumerate() {
-            for (name, dst) in [(format!("l{k}.weight"), self.weight(l)), (format!("l{k}.bias"), self.bias(l))] {
+            for (name, dst) in [
+                (format!("l{k}.weight"), self.weight(l)),
+                (format!("l{k}.bias"), self.bias(l)),
+            ] {
                 let src = get(&name).ok_or_else(|| format!("missing tensor `{name}`"))?;
                 if src.size() != dst.size() {
-                    return Err(format!("tensor `{name}` has shape {:?}, expected {:?}", src.size(), dst.size()));
+                    return Err(format!(
+                        "tensor `{name}` has shape {:?}, expected {:?}",
+                        src.size(),
+                        dst.size()
+                    ));
                 }
                 let mut dst = dst;
                 tch::no_grad(|| dst.copy_(&src));
@@ -138,7 +159,9 @@ pub struct Actor {
 impl Actor {
     /// A new actor.
     pub fn new(obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
-        Self { mlp: Mlp::new(obs_dim, hidden, act_dim) }
+        Self {
+            mlp: Mlp::new(obs_dim, hidden, act_dim),
+        }
     }
 
     /// Actions in [-1, 1].
@@ -157,7 +180,9 @@ pub struct Critic {
 impl Critic {
     /// A new critic.
     pub fn new(obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
-        Self { mlp: Mlp::new(obs_dim + act_dim, hidden, 1) }
+        Self {
+            mlp: Mlp::new(obs_dim + act_dim, hidden, 1),
+        }
     }
 
     /// Q values, shape `[batch, 1]`.
@@ -188,7 +213,12 @@ impl Critics {
         let mut offset = 0;
         for w in dims.windows(2) {
             let (i, o) = (w[0], w[1]);
-            layers.push(Layer { input: i, output: o, weight_offset: offset, bias_offset: offset + i * o });
+            layers.push(Layer {
+                input: i,
+                output: o,
+                weight_offset: offset,
+                bias_offset: offset + i * o,
+            });
             offset += i * o + o;
         }
         let flat = Tensor::zeros([members * offset], (Kind::Float, Device::Cpu));
@@ -197,12 +227,21 @@ impl Critics {
                 for l in &layers {
                     let bound = 1.0 / (l.input as f64).sqrt();
                     let base = k * offset;
-                    let _ = flat.narrow(0, base + l.weight_offset, l.input * l.output).uniform_(-bound, bound);
-                    let _ = flat.narrow(0, base + l.bias_offset, l.output).uniform_(-bound, bound);
+                    let _ = flat
+                        .narrow(0, base + l.weight_offset, l.input * l.output)
+                        .uniform_(-bound, bound);
+                    let _ = flat
+                        .narrow(0, base + l.bias_offset, l.output)
+                        .uniform_(-bound, bound);
                 }
             }
         });
-        Self { flat: flat.set_requires_grad(true), members, per_member: offset, layers }
+        Self {
+            flat: flat.set_requires_grad(true),
+            members,
+            per_member: offset,
+            layers,
+        }
     }
 
     /// Number of critics.
@@ -234,7 +273,11 @@ impl Critics {
             if k > 0 {
                 h = h.relu();
             }
-            let w = table.narrow(1, l.weight_offset, l.input * l.output).view([self.members, l.input, l.output]);
+            let w = table.narrow(1, l.weight_offset, l.input * l.output).view([
+                self.members,
+                l.input,
+                l.output,
+            ]);
             let bias = table.narrow(1, l.bias_offset, l.output).unsqueeze(1);
             h = bias.baddbmm(&h, &w, 1.0, 1.0);
         }
@@ -249,7 +292,10 @@ impl Critics {
             if i > 0 {
                 h = h.relu();
             }
-            let w = self.flat.narrow(0, base + l.weight_offset, l.input * l.output).view([l.input, l.output]);
+            let w = self
+                .flat
+                .narrow(0, base + l.weight_offset, l.input * l.output)
+                .view([l.input, l.output]);
             let bias = self.flat.narrow(0, base + l.bias_offset, l.output);
             h = bias.addmm(&h, &w);
         }
@@ -287,7 +333,10 @@ const LOG_STD_MAX: f64 = 2.0;
 impl GaussianActor {
     /// A new Gaussian actor.
     pub fn new(obs_dim: i64, hidden: &[i64], act_dim: i64) -> Self {
-        Self { mlp: Mlp::new(obs_dim, hidden, 2 * act_dim), act_dim }
+        Self {
+            mlp: Mlp::new(obs_dim, hidden, 2 * act_dim),
+            act_dim,
+        }
     }
 
     fn mean_log_std(&self, obs: &Tensor) -> (Tensor, Tensor) {

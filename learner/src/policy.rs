@@ -110,8 +110,11 @@ impl PolicyNet {
         let layout: ObsLayout =
             serde_json::from_str(field("layout")?).map_err(|e| ck(path, format!("layout: {e}")))?;
         let policy = Self::new(algo, &hidden, layout);
-        let tensors: Vec<(String, Tensor)> = Tensor::read_safetensors(path).map_err(|e| ck(path, e.to_string()))?;
-        policy.set_parameters(&tensors).map_err(|e| ck(path, e.to_string()))?;
+        let tensors: Vec<(String, Tensor)> =
+            Tensor::read_safetensors(path).map_err(|e| ck(path, e.to_string()))?;
+        policy
+            .set_parameters(&tensors)
+            .map_err(|e| ck(path, e.to_string()))?;
         Ok(policy)
     }
 
@@ -123,7 +126,12 @@ impl PolicyNet {
         } else {
             Net::Deterministic(Actor::new(d, hidden, a))
         };
-        Self { algo, layout, hidden: hidden.to_vec(), net }
+        Self {
+            algo,
+            layout,
+            hidden: hidden.to_vec(),
+            net,
+        }
     }
 
     /// Copies named parameters in (`pi.l0.weight`, ..., as produced by `Agent::actor_parameters`).
@@ -133,8 +141,11 @@ impl PolicyNet {
             Net::Deterministic(a) => &a.mlp,
             Net::Gaussian(a) => &a.mlp,
         };
-        mlp.load_named(&|name| src.get(format!("pi.{name}").as_str()).map(|t| t.shallow_clone()))
-            .map_err(LearnerError::Input)
+        mlp.load_named(&|name| {
+            src.get(format!("pi.{name}").as_str())
+                .map(|t| t.shallow_clone())
+        })
+        .map_err(LearnerError::Input)
     }
 
     /// The algorithm that trained it.

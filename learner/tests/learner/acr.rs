@@ -124,7 +124,11 @@ fn predictive_obstacle_term_equals_literal_when_standing_still() {
         value(&pred.obstacle),
         value(&lit.obstacle),
     );
-    assert_close("literal L_sa at v = 0", value(&lit.obstacle), OBSTACLE_LITERAL);
+    assert_close(
+        "literal L_sa at v = 0",
+        value(&lit.obstacle),
+        OBSTACLE_LITERAL,
+    );
 }
 
 #[test]
@@ -137,7 +141,11 @@ fn boundary_term_matches_hand_computed_value() {
         ..AcrConfig::default()
     };
     let t = terms(ObstacleForm::Predictive, &high);
-    assert_close("L_ac with boundary_speed 0.45", value(&t.boundary), 0.8 / 3.0);
+    assert_close(
+        "L_ac with boundary_speed 0.45",
+        value(&t.boundary),
+        0.8 / 3.0,
+    );
 }
 
 #[test]
@@ -155,7 +163,11 @@ fn total_is_the_weighted_sum_of_the_three_terms() {
     ] {
         let t = terms(form, &cfg);
         let expected = 0.3 * SMOOTH + 0.7 * obstacle + 1.9 * BOUNDARY;
-        assert_close(&format!("Loss_ACR (eq. 3), {form:?}"), value(&t.total), expected);
+        assert_close(
+            &format!("Loss_ACR (eq. 3), {form:?}"),
+            value(&t.total),
+            expected,
+        );
     }
     let off = AcrConfig {
         smooth_coef: 0.0,
@@ -164,7 +176,11 @@ fn total_is_the_weighted_sum_of_the_three_terms() {
         ..AcrConfig::default()
     };
     let t = terms(ObstacleForm::Predictive, &off);
-    assert_eq!(value(&t.total), 0.0, "all coefficients 0 must switch the regulariser off");
+    assert_eq!(
+        value(&t.total),
+        0.0,
+        "all coefficients 0 must switch the regulariser off"
+    );
 }
 
 /// A small actor, 16 observations and its actions (with gradient).
@@ -250,10 +266,7 @@ fn literal_obstacle_term_gives_the_actor_no_gradient() {
         "precondition: the literal term is non-zero"
     );
     // Backward through "L_sa + 0 * sum(a)" so that there is a graph to the actor at all.
-    let g = actor_grad(
-        &actor,
-        &(&t.obstacle + action.sum(Kind::Float) * 0.0),
-    );
+    let g = actor_grad(&actor, &(&t.obstacle + action.sum(Kind::Float) * 0.0));
     assert!(
         g.iter().all(|&x| x == 0.0),
         "literal L_sa produced a gradient, |g| = {}",
@@ -273,7 +286,10 @@ fn literal_obstacle_term_gives_the_actor_no_gradient() {
         &actor,
         &acr_terms(&obs, &actor.forward(&obs), &LAYOUT, &without).total,
     );
-    assert_eq!(g_lit, g_none, "the literal term changed the total's gradient");
+    assert_eq!(
+        g_lit, g_none,
+        "the literal term changed the total's gradient"
+    );
     // ... while the predictive form does change it.
     let pred = AcrConfig {
         obstacle_form: ObstacleForm::Predictive,

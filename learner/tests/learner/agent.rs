@@ -72,7 +72,10 @@ fn acr_td3_reports_the_regulariser_on_actor_steps_only() {
     for (k, batch) in random_batches(10, 6, 64).iter().enumerate() {
         let update = k + 1;
         let s = a.update(batch);
-        assert!(s.critic_loss.is_finite(), "update {update}: critic loss {s:?}");
+        assert!(
+            s.critic_loss.is_finite(),
+            "update {update}: critic loss {s:?}"
+        );
         if update % 2 == 1 {
             assert!(
                 !has_actor_fields(&s) && has_acr_fields(&s) == [false; 3],
@@ -80,7 +83,10 @@ fn acr_td3_reports_the_regulariser_on_actor_steps_only() {
             );
             continue;
         }
-        assert!(has_actor_fields(&s), "update {update} lacks actor losses: {s:?}");
+        assert!(
+            has_actor_fields(&s),
+            "update {update} lacks actor losses: {s:?}"
+        );
         assert_eq!(
             has_acr_fields(&s),
             [true; 3],
@@ -162,7 +168,10 @@ fn the_actor_step_leaves_the_critics_alone() {
         &values(&with_actor.actor_flat()),
         &values(&critic_only.actor_flat()),
     );
-    assert!(moved > 0.0, "precondition: the actor step changed the actor");
+    assert!(
+        moved > 0.0,
+        "precondition: the actor step changed the actor"
+    );
     for (k, (a, b)) in with_actor
         .critic_flats()
         .iter()
@@ -225,7 +234,10 @@ fn targets_move_by_tau_on_actor_steps_and_stay_on_critic_only_steps() {
         let actor_t0 = values(&a.target_actor_flat().expect("deterministic agent"));
         let critic_t0 = snapshot(&a.target_critic_flats());
         let s = a.update(&batches[0]);
-        assert!(!has_actor_fields(&s), "{algo:?}: update 1 must be critic-only");
+        assert!(
+            !has_actor_fields(&s),
+            "{algo:?}: update 1 must be critic-only"
+        );
         assert_eq!(
             values(&a.target_actor_flat().unwrap()),
             actor_t0,
@@ -239,7 +251,10 @@ fn targets_move_by_tau_on_actor_steps_and_stay_on_critic_only_steps() {
 
         // Update 2: actor step, every target moves by tau toward its online network.
         let s = a.update(&batches[1]);
-        assert!(has_actor_fields(&s), "{algo:?}: update 2 must update the actor");
+        assert!(
+            has_actor_fields(&s),
+            "{algo:?}: update 2 must update the actor"
+        );
         assert_polyak(
             &format!("{algo:?} target actor"),
             &actor_t0,
@@ -274,7 +289,11 @@ fn ddpg_has_one_critic_and_updates_actor_and_targets_every_step() {
         5,
     );
     assert_eq!(a.critic_flats().len(), 1, "DDPG has one critic");
-    assert_eq!(a.target_critic_flats().len(), 1, "DDPG has one target critic");
+    assert_eq!(
+        a.target_critic_flats().len(),
+        1,
+        "DDPG has one target critic"
+    );
     perturb_targets(&a);
     for (k, b) in random_batches(14, 3, 64).iter().enumerate() {
         let actor_t0 = values(&a.target_actor_flat().unwrap());

@@ -9,8 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
 use super::common::{
-    LAYOUT, assert_bit_identical, random_batches, random_obs, small_config, torch_rng_lock,
-    values,
+    LAYOUT, assert_bit_identical, random_batches, random_obs, small_config, torch_rng_lock, values,
 };
 
 /// What an agent does next: exploring actions, then three updates.

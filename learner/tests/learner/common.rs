@@ -26,7 +26,9 @@ static TORCH_RNG: Mutex<()> = Mutex::new(());
 /// `uniform_`). Tests run on parallel threads, so every test that creates networks holds this
 /// lock meanwhile; a seeded creation then gives the same weights whatever else runs.
 pub fn torch_rng_lock() -> MutexGuard<'static, ()> {
-    TORCH_RNG.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    TORCH_RNG
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// Small networks and batches so that the tests stay light.
@@ -58,7 +60,9 @@ pub fn random_obs(rng: &mut impl Rng, n: usize) -> Vec<f32> {
 pub fn random_batch(rng: &mut impl Rng, n: usize) -> TensorBatch {
     let obs = random_obs(rng, n);
     let next_obs = random_obs(rng, n);
-    let actions: Vec<f32> = (0..2 * n).map(|_| rng.random_range(-1.0f32..=1.0)).collect();
+    let actions: Vec<f32> = (0..2 * n)
+        .map(|_| rng.random_range(-1.0f32..=1.0))
+        .collect();
     let rewards: Vec<f32> = (0..n).map(|_| rng.random_range(-50.0f32..=50.0)).collect();
     let terminated: Vec<f32> = (0..n)
         .map(|_| if rng.random_bool(0.1) { 1.0 } else { 0.0 })

@@ -47,7 +47,10 @@ fn out_of_range_values_name_their_field() {
         ("[train]\nnum_envs = 0", "train.num_envs"),
     ] {
         match parse(&format!("algo = \"acr-td3\"\n{text}\n")) {
-            Err(LearnerError::Config { field: got, message }) => {
+            Err(LearnerError::Config {
+                field: got,
+                message,
+            }) => {
                 assert_eq!(got, field, "`{text}`: {message}");
             }
             other => panic!("`{text}`: expected a config error on {field}, got {other:?}"),
@@ -78,12 +81,21 @@ fn defaults_are_the_papers_table_1() {
     assert_eq!(cfg.train.replay_capacity, 2_000_000, "replay capacity");
     let layout = cfg.layout();
     assert_eq!(
-        (layout.sectors, layout.range_max, layout.v_max, layout.omega_max),
+        (
+            layout.sectors,
+            layout.range_max,
+            layout.v_max,
+            layout.omega_max
+        ),
         (40, 3.5, 0.5, 2.0),
         "observation layout of the default simulator"
     );
     assert!((layout.dt - 0.1).abs() < 1e-6, "control step {}", layout.dt);
-    assert_eq!(cfg, TrainConfig::new(Algo::AcrTd3), "TOML and code defaults agree");
+    assert_eq!(
+        cfg,
+        TrainConfig::new(Algo::AcrTd3),
+        "TOML and code defaults agree"
+    );
 }
 
 #[test]

@@ -70,7 +70,10 @@ fn assert_refused(path: &Path, expect: &str) {
                 path.display()
             );
         }
-        Err(e) => panic!("expected a checkpoint error for {}, got {e}", path.display()),
+        Err(e) => panic!(
+            "expected a checkpoint error for {}, got {e}",
+            path.display()
+        ),
     }
 }
 
@@ -113,7 +116,10 @@ fn bad_observations_are_rejected_as_input_errors() {
 
     let cases: [(&str, Vec<f32>); 5] = [
         ("one value short", good[..OBS_DIM - 1].to_vec()),
-        ("one and a half rows", good[..OBS_DIM + OBS_DIM / 2].to_vec()),
+        (
+            "one and a half rows",
+            good[..OBS_DIM + OBS_DIM / 2].to_vec(),
+        ),
         ("empty", Vec::new()),
         ("NaN", {
             let mut o = good.clone();
@@ -166,20 +172,19 @@ fn evaluating_a_fixed_policy_twice_gives_identical_records() {
     let run = |seed: u64| {
         // A fresh load each time: the file alone fixes the behaviour.
         let policy = load(&path).expect("load");
-        evaluate(
-            scenario.clone(),
-            config.clone(),
-            6,
-            seed,
-            false,
-            &mut |o| policy.act(o),
-        )
+        evaluate(scenario.clone(), config.clone(), 6, seed, false, &mut |o| {
+            policy.act(o)
+        })
         .expect("evaluate")
     };
     let (a, b) = (run(7), run(7));
     assert_eq!(a.len(), 6);
     for (k, (x, y)) in a.iter().zip(&b).enumerate() {
-        assert_eq!(key(x), key(y), "episode {k} differs between two evaluations");
+        assert_eq!(
+            key(x),
+            key(y),
+            "episode {k} differs between two evaluations"
+        );
     }
     // The seed matters (the goals are drawn from it), so the comparison above is not vacuous.
     let c = run(8);
