@@ -43,22 +43,40 @@ fn actions(n: usize, seed: u64) -> Vec<Action> {
         .collect()
 }
 
-fn time_loop(seconds: f64, mut body: impl FnMut() -> u64) -> (u64, Duration) {
+/// CPU time of the calling thread in ns (`/proc/thread-self/schedstat`), so that rates per core
+/// stay meaningful on a loaded machine.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// Runs `body` for `seconds` of wall time; returns the count, the wall time and the calling
+/// thread's CPU time.
+fn time_loop(seconds: f64, mut body: impl FnMut() -> u64) -> (u64, Duration, Option<Duration>) {
+    let cpu0 = thread_cpu_ns();
     let start = Instant::now();
     let mut count = 0;
     while start.elapsed().as_secs_f64() < seconds {
         count += body();
     }
-    (count, start.elapsed())
+    let cpu = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) if b > a => Some(Duration::from_nanos(b - a)),
+        _ => None,
+    };
+    (count, start.elapsed(), cpu)
 }
 
-fn single(scenario: &Arc<Scenario>, config: &Arc<EnvConfig>, seconds: f64) -> Result<(f64, f64)> {
+fn single(
+    scenario: &Arc<Scenario>,
+    config: &Arc<EnvConfig>,
+    seconds: f64,
+) -> Result<(f64, f64, f64)> {
     let mut env = NavEnv::new(scenario.clone(), config.clone(), 1)?;
     let acts = actions(4096, 2);
     let mut obs = vec![0.0; env.obs_dim()];
     let mut i = 0;
     let mut episodes = 0u64;
-    let (steps, elapsed) = time_loop(seconds, || {
+    let (steps, elapsed, cpu) = time_loop(seconds, || {
         for _ in 0..256 {
             let s = env.step(acts[i % acts.len()]).expect("valid action");
             env.observe(&mut obs);
@@ -70,8 +88,10 @@ fn single(scenario: &Arc<Scenario>, config: &Arc<EnvConfig>, seconds: f64) -> Re
         }
         256
     });
+    let per_cpu = cpu.map_or(f64::NAN, |c| steps as f64 / c.as_secs_f64());
     Ok((
         steps as f64 / elapsed.as_secs_f64(),
+        per_cpu,
         episodes as f64 / elapsed.as_secs_f64(),
     ))
 }
@@ -96,7 +116,7 @@ fn scan_only(scenario: &Arc<Scenario>, config: &Arc<EnvConfig>, seconds: f64) ->
         })
         .collect();
     let mut i = 0;
-    let (scans, elapsed) = time_loop(seconds, || {
+    let (scans, _, cpu) = time_loop(seconds, || {
         for _ in 0..256 {
             let (p, yaw) = poses[i % poses.len()];
             lidar.scan_exact(&a, &shapes, p, yaw, &mut ranges);
@@ -104,7 +124,7 @@ fn scan_only(scenario: &Arc<Scenario>, config: &Arc<EnvConfig>, seconds: f64) ->
         }
         256
     });
-    Ok(scans as f64 / elapsed.as_secs_f64())
+    Ok(cpu.map_or(f64::NAN, |c| scans as f64 / c.as_secs_f64()))
 }
 
 fn vectorized(
@@ -120,7 +140,7 @@ fn vectorized(
         .flat_map(|a| [a.v, a.omega])
         .collect();
     let mut k = 0;
-    let (steps, elapsed) = time_loop(seconds, || {
+    let (steps, elapsed, _) = time_loop(seconds, || {
         for _ in 0..8 {
             let off = (k % 64) * 2 * n;
             venv.step(&acts[off..off + 2 * n]).expect("valid actions");
@@ -169,12 +189,18 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         md,
         "A step is one 0.1 s control step: moving obstacles, sub-stepped kinematics and collision checks, a full LiDAR scan, the reward and the observation; resets are included. Actions are precomputed uniform random commands, so no policy cost is counted.\n"
     )?;
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     writeln!(
         md,
-        "| scenario | beams | steps/s, 1 env, 1 thread | episodes/s | scans/s (LiDAR only) | VecEnv x{n} serial steps/s | VecEnv x{n} on {threads} threads steps/s |",
+        "Load average at the start: {}. Per-core rates divide by the benchmark thread's own CPU time (`/proc/thread-self/schedstat`), so other processes on the machine do not lower them; wall-clock rates do depend on them.\n",
+        load.trim()
+    )?;
+    writeln!(
+        md,
+        "| scenario | beams | steps per CPU-second, 1 env | steps/s wall, 1 env | episodes/s wall | LiDAR scans per CPU-second | VecEnv x{n} serial, steps/s wall | VecEnv x{n} on {threads} threads, steps/s wall |",
         n = args.envs
     )?;
-    writeln!(md, "|---|---|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
     for name in &args.scenarios {
         let scenario = Arc::new(Scenario::load(name).with_context(|| format!("scenario {name}"))?);
         for &beams in &args.beams {
@@ -182,12 +208,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             cfg.lidar.beams = beams;
             cfg.lidar.sectors = cfg.lidar.sectors.min(beams);
             let cfg = Arc::new(cfg);
-            let (sps, eps) = single(&scenario, &cfg, args.seconds)?;
+            let (sps, per_cpu, eps) = single(&scenario, &cfg, args.seconds)?;
             let scans = scan_only(&scenario, &cfg, args.seconds)?;
             let serial = vectorized(&scenario, &cfg, args.envs, false, args.seconds)?;
             let par = vectorized(&scenario, &cfg, args.envs, true, args.seconds)?;
             let row = format!(
-                "| {name} | {beams} | {sps:.0} | {eps:.1} | {scans:.0} | {serial:.0} | {par:.0} |"
+                "| {name} | {beams} | {per_cpu:.0} | {sps:.0} | {eps:.1} | {scans:.0} | {serial:.0} | {par:.0} |"
             );
             println!("{row}");
             writeln!(md, "{row}")?;

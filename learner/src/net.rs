@@ -363,3 +363,28 @@ impl GaussianActor {
         self.mean_log_std(obs).0.tanh()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batched_critics_equal_each_member_alone() {
+        tch::manual_seed(3);
+        let c = Critics::new(2, 5, &[7, 6], 2);
+        let obs = Tensor::randn([4, 5], (Kind::Float, Device::Cpu));
+        let act = Tensor::randn([4, 2], (Kind::Float, Device::Cpu));
+        let all = c.forward_all(&obs, &act);
+        assert_eq!(all.size(), vec![2, 4, 1]);
+        for k in 0..2 {
+            let one = c.forward_member(k, &obs, &act);
+            let diff = (all.select(0, k) - one).abs().max().double_value(&[]);
+            assert!(diff < 1e-5, "member {k} differs by {diff}");
+        }
+        let d0 = (c.forward_member(0, &obs, &act) - c.forward_member(1, &obs, &act))
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(d0 > 1e-3, "members must be initialised independently");
+    }
+}

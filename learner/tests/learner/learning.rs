@@ -74,6 +74,9 @@ fn success_rate(
 
 #[test]
 fn acr_td3_learns_to_reach_near_goals_in_an_open_arena() {
+    // One libtorch thread: the networks are small, and on a busy machine libtorch's OpenMP
+    // workers spinning for a core of their own slow the run down many times over.
+    tch::set_num_threads(1);
     let dir = tempfile::tempdir().expect("temp dir");
     let scenario_path = dir.path().join("tiny-open.toml");
     std::fs::write(&scenario_path, TINY_OPEN).expect("write scenario");
