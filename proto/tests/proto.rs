@@ -1,0 +1,15 @@
+//! Integration tests of `acrnav-proto`: validation of transition batches (every rejection names
+//! its field), conversions and the batch builder, the generated gRPC types, and the iceoryx2
+//! shared-memory transport (publish → receive with values checked, garbage rejected, late policy
+//! subscribers, stale-node cleanup).
+//!
+//! The modules live in `tests/proto/`; `#[path]` points there because this file is the crate root.
+
+#[path = "proto/common.rs"]
+mod common;
+#[path = "proto/convert.rs"]
+mod convert;
+#[path = "proto/shm.rs"]
+mod shm;
+#[path = "proto/validation.rs"]
+mod validation;
