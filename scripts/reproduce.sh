@@ -1,43 +1,46 @@
 #!/usr/bin/env bash
-# The reproduction of paper Tables 2 and 3: train the four algorithms with one equal budget of
-# environment steps, evaluate each policy on env1-3 (100 episodes x 3 repeats), build the tables.
-# Two runs go side by side with one libtorch thread each (the best use of 2 cores).
-# Each run can be interrupted (Ctrl-C checkpoints) and continued with the same command: a run
+# The reproduction of paper Tables 2 and 3 (results/table2.md, results/table3.md, results/training.md).
+#  1. ACR-TD3 for 60 minutes of wall-clock training (the issue's target): runs/repro/acr-td3-60min.
+#  2. The four algorithms with one equal budget of environment steps (STEPS, default 500k),
+#     configs/repro.toml, two runs side by side with one libtorch thread each (2 cores).
+#  3. Each policy evaluated on env1-3, 100 episodes x 3 repeats; the tables built from those.
+# Every run can be interrupted (Ctrl-C checkpoints) and continued with the same command: a run
 # directory that already holds a checkpoint is resumed.
-#   STEPS=1000000 SEED=0 ./scripts/reproduce.sh [algo ...]
+#   STEPS=500000 SEED=0 ./scripts/reproduce.sh
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 ./scripts/setup.sh
 cargo build --release --locked -p acrnav
 bin=./target/release/acrnav
-steps="${STEPS:-1000000}"
+steps="${STEPS:-500000}"
 seed="${SEED:-0}"
-algos=("$@")
-[ ${#algos[@]} -gt 0 ] || algos=(acr-td3 td3 ddpg sac)
+# libgomp spin-waits by default, which starves a second run on a 2-core machine.
+export OMP_WAIT_POLICY=PASSIVE
+mkdir -p runs/repro
 
-train_one() {
-  local algo="$1" dir="runs/repro/$1-seed$seed"
+train() { # dir, then train flags
+  local dir="$1"; shift
   if [ -f "$dir/checkpoint/trainer.json" ]; then
-    "$bin" train --resume "$dir" --steps "$steps" --threads 1
+    "$bin" train --resume "$dir" --threads 1 "$@"
   else
     rm -rf "$dir"
-    "$bin" train --algo "$algo" --seed "$seed" --steps "$steps" --threads 1 --out "$dir"
+    "$bin" train --config configs/repro.toml --seed "$seed" --threads 1 --out "$dir" "$@"
   fi
-  "$bin" eval --policy "$dir/policy.safetensors" --out "results/eval/$algo" --episodes 100 --repeats 3
 }
 
-i=0
-while [ $i -lt ${#algos[@]} ]; do
-  train_one "${algos[$i]}" > "runs/repro-${algos[$i]}.log" 2>&1 &
-  pids=($!)
-  if [ $((i + 1)) -lt ${#algos[@]} ]; then
-    train_one "${algos[$((i + 1))]}" > "runs/repro-${algos[$((i + 1))]}.log" 2>&1 &
-    pids+=($!)
-  fi
-  for p in "${pids[@]}"; do wait "$p"; done
-  i=$((i + 2))
+train runs/repro/acr-td3-60min --algo acr-td3 --steps 2000000 --minutes 60 > runs/repro/acr-td3-60min.log 2>&1 &
+train runs/repro/td3 --algo td3 --steps "$steps" > runs/repro/td3.log 2>&1
+wait
+train runs/repro/acr-td3 --algo acr-td3 --steps "$steps" > runs/repro/acr-td3.log 2>&1 &
+train runs/repro/ddpg --algo ddpg --steps "$steps" > runs/repro/ddpg.log 2>&1
+wait
+train runs/repro/sac --algo sac --steps "$steps" > runs/repro/sac.log 2>&1
+
+for a in acr-td3 td3 ddpg sac; do
+  "$bin" eval --policy "runs/repro/$a/policy.safetensors" --out "results/eval/$a" --episodes 100 --repeats 3
 done
-evals=()
-for a in acr-td3 td3 ddpg sac; do [ -f "results/eval/$a/eval.json" ] && evals+=("results/eval/$a"); done
-"$bin" report "${evals[@]}" --out results
+"$bin" eval --policy runs/repro/acr-td3-60min/policy.safetensors --out results/eval/acr-td3-60min \
+  --episodes 100 --repeats 3 --label "ACR-TD3 (60 min)"
+"$bin" report results/eval/acr-td3 results/eval/td3 results/eval/ddpg results/eval/sac \
+  results/eval/acr-td3-60min --out results

@@ -7,11 +7,13 @@
 //! - `bench.rs`: simulator and learner throughput benchmarks, written under `results/`.
 //! - `train.rs`: training runs with progress, Ctrl-C and learning curves.
 //! - `eval.rs`: evaluation on the test environments and the paper's tables.
+//! - `run.rs`: the distributed run (launches and supervises replay-server, learner, actor-workers).
 
 mod bench;
 mod episodes;
 mod eval;
 mod render;
+mod run;
 mod train;
 
 use std::path::PathBuf;
@@ -85,6 +87,9 @@ enum Command {
     BenchLearner(bench::LearnerBenchArgs),
     /// Trains a policy (ACR-TD3, TD3, DDPG or SAC) in one process.
     Train(train::TrainArgs),
+    /// The distributed training run on this machine: replay-server, learner and N actor-workers as
+    /// separate processes (iceoryx2 by default), one progress display, one run directory, then eval.
+    Run(run::RunArgs),
     /// Evaluates a policy file on the test environments (100 episodes x 3 repeats by default).
     Eval(eval::EvalArgs),
     /// Builds paper Tables 2 and 3 from several `eval` outputs.
@@ -159,6 +164,7 @@ fn main() -> Result<()> {
         Command::Bench(args) => bench::run(&args),
         Command::BenchLearner(args) => bench::run_learner(&args),
         Command::Train(args) => train::run(&args),
+        Command::Run(args) => run::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Report(args) => eval::report(&args),
         Command::Curves { run } => train::plot_curves(

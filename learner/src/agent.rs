@@ -606,6 +606,21 @@ impl Agent {
         Ok(agent)
     }
 
+    /// The bytes of the policy file [`Agent::export_policy`] would write (what the learner
+    /// service broadcasts to actors).
+    pub fn policy_bytes(&self) -> Result<Vec<u8>, LearnerError> {
+        crate::policy::encode_policy(
+            self.algo,
+            &self.cfg.hidden,
+            &self.layout,
+            &self.actor_parameters(),
+        )
+        .map_err(|message| LearnerError::Checkpoint {
+            path: "<policy in memory>".into(),
+            message,
+        })
+    }
+
     /// Writes the inference policy alone (actor weights plus metadata) as one safetensors file.
     pub fn export_policy(&self, path: &Path) -> Result<(), LearnerError> {
         crate::policy::write_policy(

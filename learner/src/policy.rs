@@ -23,23 +23,36 @@ pub fn write_policy(
     layout: &ObsLayout,
     params: &[(String, Tensor)],
 ) -> Result<(), LearnerError> {
+    let bytes = encode_policy(algo, hidden, layout, params)
+        .map_err(|message| ck_named(&path.display().to_string(), message))?;
+    crate::agent::write_atomic(path, &bytes)
+}
+
+/// The bytes of a policy file (what [`write_policy`] writes and what the learner service sends
+/// to actors).
+pub fn encode_policy(
+    algo: Algo,
+    hidden: &[i64],
+    layout: &ObsLayout,
+    params: &[(String, Tensor)],
+) -> Result<Vec<u8>, String> {
     let mut buffers: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::with_capacity(params.len());
     for (name, t) in params {
         let t = t.detach().contiguous();
         let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
-        let values: Vec<f32> = Vec::try_from(t.flatten(0, -1))?;
+        let values: Vec<f32> =
+            Vec::try_from(t.flatten(0, -1)).map_err(|e: tch::TchError| e.to_string())?;
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         buffers.push((name.clone(), shape, bytes));
     }
     let views: Vec<(String, TensorView<'_>)> = buffers
         .iter()
         .map(|(n, s, b)| {
-            Ok((
-                n.clone(),
-                TensorView::new(Dtype::F32, s.clone(), b).map_err(|e| ck(path, e.to_string()))?,
-            ))
+            TensorView::new(Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+                .map_err(|e| e.to_string())
         })
-        .collect::<Result<_, LearnerError>>()?;
+        .collect::<Result<_, String>>()?;
     let meta: HashMap<String, String> = [
         ("format".to_owned(), FORMAT.to_owned()),
         ("algo".to_owned(), algo.name().to_owned()),
@@ -54,14 +67,12 @@ pub fn write_policy(
     ]
     .into_iter()
     .collect();
-    let bytes =
-        safetensors::tensor::serialize(views, &Some(meta)).map_err(|e| ck(path, e.to_string()))?;
-    crate::agent::write_atomic(path, &bytes)
+    safetensors::tensor::serialize(views, &Some(meta)).map_err(|e| e.to_string())
 }
 
-fn ck(path: &Path, message: String) -> LearnerError {
+fn ck_named(source: &str, message: String) -> LearnerError {
     LearnerError::Checkpoint {
-        path: path.display().to_string(),
+        path: source.to_owned(),
         message,
     }
 }
@@ -88,33 +99,56 @@ impl PolicyNet {
             path: path.display().to_string(),
             source,
         })?;
-        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
-            .map_err(|e| ck(path, format!("not a safetensors file: {e}")))?;
+        Self::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Parses the bytes of a policy file; `source` (a path, or e.g. `policy v12 from learner`)
+    /// names it in errors.
+    pub fn from_bytes(bytes: &[u8], source: &str) -> Result<Self, LearnerError> {
+        let err = |m: String| ck_named(source, m);
+        let st = safetensors::SafeTensors::deserialize(bytes)
+            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let (_, meta) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
         let meta = meta
             .metadata()
             .clone()
-            .ok_or_else(|| ck(path, "no metadata: not an acrnav policy file".into()))?;
+            .ok_or_else(|| err("no metadata: not an acrnav policy file".into()))?;
         let field = |k: &str| {
             meta.get(k)
-                .ok_or_else(|| ck(path, format!("metadata lacks `{k}`")))
+                .ok_or_else(|| err(format!("metadata lacks `{k}`")))
         };
         if field("format")? != FORMAT {
-            return Err(ck(
-                path,
-                format!("format `{}`, expected `{FORMAT}`", field("format")?),
-            ));
+            return Err(err(format!(
+                "format `{}`, expected `{FORMAT}`",
+                field("format")?
+            )));
         }
-        let algo: Algo = field("algo")?.parse().map_err(|e: String| ck(path, e))?;
+        let algo: Algo = field("algo")?.parse().map_err(err)?;
         let hidden: Vec<i64> =
-            serde_json::from_str(field("hidden")?).map_err(|e| ck(path, format!("hidden: {e}")))?;
+            serde_json::from_str(field("hidden")?).map_err(|e| err(format!("hidden: {e}")))?;
         let layout: ObsLayout =
-            serde_json::from_str(field("layout")?).map_err(|e| ck(path, format!("layout: {e}")))?;
+            serde_json::from_str(field("layout")?).map_err(|e| err(format!("layout: {e}")))?;
         let policy = Self::new(algo, &hidden, layout);
-        let tensors: Vec<(String, Tensor)> =
-            Tensor::read_safetensors(path).map_err(|e| ck(path, e.to_string()))?;
+        let mut tensors: Vec<(String, Tensor)> = Vec::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(err(format!(
+                    "tensor `{name}` is {:?}, expected F32",
+                    view.dtype()
+                )));
+            }
+            let values: Vec<f32> = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+            tensors.push((name, Tensor::from_slice(&values).view(shape.as_slice())));
+        }
         policy
             .set_parameters(&tensors)
-            .map_err(|e| ck(path, e.to_string()))?;
+            .map_err(|e| err(e.to_string()))?;
         Ok(policy)
     }
 
@@ -165,6 +199,33 @@ impl PolicyNet {
 
     /// Deterministic actions in [-1, 1] for `n` row-major observations.
     pub fn act(&self, obs: &[f32]) -> Result<Vec<f32>, LearnerError> {
+        self.act_with(obs, None)
+    }
+
+    /// Exploring actions, as the in-process trainer takes them: the deterministic action plus
+    /// Gaussian noise of `noise_std` (clamped to [-1, 1]) for DDPG/TD3/ACR-TD3, a sample of the
+    /// squashed Gaussian policy for SAC. `eps` is standard normal noise, two values per row.
+    pub fn act_exploring(
+        &self,
+        obs: &[f32],
+        eps: &[f32],
+        noise_std: f32,
+    ) -> Result<Vec<f32>, LearnerError> {
+        if eps.len() * self.layout.obs_dim() != obs.len() * ACT_DIM {
+            return Err(LearnerError::Input(format!(
+                "{} noise values for {} observation values",
+                eps.len(),
+                obs.len()
+            )));
+        }
+        self.act_with(obs, Some((eps, noise_std)))
+    }
+
+    fn act_with(
+        &self,
+        obs: &[f32],
+        noise: Option<(&[f32], f32)>,
+    ) -> Result<Vec<f32>, LearnerError> {
         let d = self.layout.obs_dim();
         if obs.is_empty() || !obs.len().is_multiple_of(d) {
             return Err(LearnerError::Input(format!(
@@ -178,9 +239,15 @@ impl PolicyNet {
             )));
         }
         let x = Tensor::from_slice(obs).view([(obs.len() / d) as i64, d as i64]);
-        let a = tch::no_grad(|| match &self.net {
-            Net::Deterministic(actor) => actor.forward(&x),
-            Net::Gaussian(actor) => actor.mode(&x),
+        let n = (obs.len() / d) as i64;
+        let eps = noise.map(|(e, std)| (Tensor::from_slice(e).view([n, ACT_DIM as i64]), std));
+        let a = tch::no_grad(|| match (&self.net, eps) {
+            (Net::Deterministic(actor), None) => actor.forward(&x),
+            (Net::Deterministic(actor), Some((e, std))) => {
+                (actor.forward(&x) + e * f64::from(std)).clamp(-1.0, 1.0)
+            }
+            (Net::Gaussian(actor), None) => actor.mode(&x),
+            (Net::Gaussian(actor), Some((e, _))) => actor.sample(&x, &e).0,
         });
         Ok(Vec::<f32>::try_from(a.flatten(0, -1))?)
     }

@@ -103,6 +103,63 @@ pub struct TrainConfig {
     /// Simulator settings.
     #[serde(default)]
     pub env: EnvConfig,
+    /// Settings of the distributed run (`acrnav run`: replay-server, learner and actor-worker
+    /// processes); the in-process `train` ignores them.
+    #[serde(default)]
+    pub distributed: DistributedConfig,
+}
+
+/// How experience reaches the replay-server.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Transport {
+    /// iceoryx2 shared memory (same host).
+    Shm,
+    /// gRPC (any host).
+    Grpc,
+    /// Shared memory when the replay-server's address is on this host, gRPC otherwise.
+    Auto,
+}
+
+/// The distributed run's settings (section `[distributed]`). The rate of updates per environment
+/// step (`train.updates_per_step`), the warm-up (`train.warmup_steps`), the exploration noise and
+/// every hyperparameter are the in-process run's, so both runs train the same algorithm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DistributedConfig {
+    /// Actor-worker processes.
+    pub actors: usize,
+    /// Environments per actor-worker (`actors * envs_per_actor` replaces `train.num_envs`).
+    pub envs_per_actor: usize,
+    /// Transport of the local actors.
+    pub transport: Transport,
+    /// Transitions per batch an actor sends.
+    pub batch_transitions: usize,
+    /// The learner publishes the policy every this many updates.
+    pub publish_every: u64,
+    /// Sampled batches the learner keeps in flight.
+    pub prefetch: u32,
+    /// The replay-server checkpoints every this many seconds (0 = only on demand and at exit).
+    pub replay_checkpoint_every_s: f64,
+    /// Environment steps an actor may run ahead of the update ratio before it waits for the
+    /// learner (`train.updates_per_step` is enforced at the actors, with the learner's step as the
+    /// clock: a stalled learner stalls collection instead of flooding the buffer with stale data).
+    pub max_ahead_steps: u64,
+}
+
+impl Default for DistributedConfig {
+    fn default() -> Self {
+        Self {
+            actors: 2,
+            envs_per_actor: 4,
+            transport: Transport::Shm,
+            batch_transitions: 64,
+            publish_every: 50,
+            prefetch: 4,
+            replay_checkpoint_every_s: 300.0,
+            max_ahead_steps: 2_000,
+        }
+    }
 }
 
 fn default_scenario() -> String {
@@ -119,6 +176,7 @@ impl TrainConfig {
             train: LoopConfig::default(),
             agent: AgentConfig::default(),
             env: EnvConfig::default(),
+            distributed: DistributedConfig::default(),
         }
     }
 
@@ -163,6 +221,31 @@ impl TrainConfig {
         }
         if t.log_every == 0 {
             return bad("log_every", "must be positive");
+        }
+        let d = &self.distributed;
+        let bad = |field: &str, message: &str| {
+            Err(LearnerError::Config {
+                field: format!("distributed.{field}"),
+                message: message.into(),
+            })
+        };
+        if d.actors == 0 || d.actors > 256 {
+            return bad("actors", "must be in 1..=256");
+        }
+        if d.envs_per_actor == 0 || d.envs_per_actor > 4096 {
+            return bad("envs_per_actor", "must be in 1..=4096");
+        }
+        if d.batch_transitions == 0 || d.batch_transitions > 100_000 {
+            return bad("batch_transitions", "must be in 1..=100000");
+        }
+        if d.publish_every == 0 {
+            return bad("publish_every", "must be positive");
+        }
+        if d.prefetch == 0 || d.prefetch > 64 {
+            return bad("prefetch", "must be in 1..=64");
+        }
+        if !(d.replay_checkpoint_every_s.is_finite() && d.replay_checkpoint_every_s >= 0.0) {
+            return bad("replay_checkpoint_every_s", "must be >= 0");
         }
         Ok(())
     }

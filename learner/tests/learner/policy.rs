@@ -193,3 +193,32 @@ fn evaluating_a_fixed_policy_twice_gives_identical_records() {
         "another seed should draw other goals"
     );
 }
+
+#[test]
+fn policy_bytes_equal_the_file_and_load_from_memory() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("policy.safetensors");
+    let mut agent = trained(Algo::Td3, 44);
+    agent.export_policy(&path).expect("export");
+    let bytes = agent.policy_bytes().expect("bytes");
+    assert_eq!(
+        bytes,
+        std::fs::read(&path).expect("read"),
+        "in-memory bytes differ from the file"
+    );
+    let policy = {
+        let _guard = torch_rng_lock();
+        PolicyNet::from_bytes(&bytes, "policy v1").expect("parse")
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(45);
+    let obs = random_obs(&mut rng, 3);
+    assert_eq!(
+        policy.act(&obs).expect("act"),
+        agent.act(&obs, false).expect("agent acts")
+    );
+    let err = PolicyNet::from_bytes(&bytes[..bytes.len() / 2], "policy v2").expect_err("truncated");
+    assert!(
+        err.to_string().contains("policy v2"),
+        "error does not name the source: {err}"
+    );
+}

@@ -1,0 +1,25 @@
+//! `acrnav-actor-worker`: one actor process of the distributed run. It steps `M` environments of
+//! the training scenario with the current policy (tch, CPU) plus exploration noise, sends the
+//! transitions to the replay-server, and swaps in every new policy version the learner publishes.
+//!
+//! Transports: iceoryx2 shared memory (same host, zero copy: rows are written straight into the
+//! loaned segment) or gRPC (a bidirectional `Replay.Insert` stream with per-batch
+//! acknowledgements); policies arrive over iceoryx2 or a `Policy.Watch` stream. `auto` picks
+//! shared memory when the replay-server's address is on this host.
+//!
+//! Pacing: the actor enforces `train.updates_per_step` with the learner's update count (carried
+//! by every policy version) as the clock: it may run `warmup/actors` random steps, then
+//! `learner_step / (updates_per_step · actors)` steps plus `max_ahead_steps`. A stalled learner
+//! therefore pauses collection instead of filling the buffer with stale experience, and the run
+//! trains at the same update-to-data ratio as the in-process `acrnav train`.
+//!
+//! Faults: every connection is retried with exponential backoff; a batch that could not be sent
+//! is counted (`dropped_transitions_total`) and dropped, never retried into a duplicate.
+//!
+//! # Layout
+//! - [`collector`]: environments, exploration, the pending batch (no transport).
+//! - [`worker`]: [`worker::WorkerArgs`] (the flags), [`worker::run`] (transports, policy swaps,
+//!   pacing, the monitoring server), [`worker::WorkerStats`].
+
+pub mod collector;
+pub mod worker;

@@ -1,0 +1,501 @@
+//! `acrnav run`: the distributed training run on this machine. Starts the replay-server, the
+//! learner and N actor-workers as separate OS processes (binaries next to `acrnav`), shows one
+//! progress display, writes one run directory, stops every child cleanly on Ctrl-C / SIGTERM (or
+//! when the budget is spent) with final checkpoints, then evaluates the final policy.
+//!
+//! Run directory: `config.toml` (effective), `env.toml` (its simulator part, for `eval`),
+//! `replay/` (replay checkpoint), `learner/` (learner checkpoint), `policy.safetensors`,
+//! `metrics.jsonl` (one line per second of the progress display), `learner-metrics.jsonl`,
+//! `logs/<component>.log`, `curves.png`, `eval/`.
+//!
+//! Children get `PR_SET_PDEATHSIG` (SIGTERM), so none outlives a killed launcher; a restart with the
+//! same run directory resumes from the checkpoints and first removes the iceoryx2 resources of
+//! dead processes of the same run.
+
+use std::io::Write as _;
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use acrnav_learner::Algo;
+use acrnav_learner::train::{TrainConfig, Transport};
+use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_proto::v1::{Stats, StatsRequest};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Flags of `acrnav run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Training config TOML (as for `train`, plus `[distributed]`); defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Algorithm (overrides the config).
+    #[arg(long)]
+    pub algo: Option<Algo>,
+    /// Seed (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Actor-worker processes (overrides `distributed.actors`).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// shm or grpc (overrides `distributed.transport`).
+    #[arg(long)]
+    pub transport: Option<String>,
+    /// Environment-step budget (overrides `train.total_env_steps`).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Wall-clock budget in minutes (overrides `train.max_minutes`; 0 = none).
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Run directory; an existing one is resumed from its checkpoints.
+    #[arg(long, default_value = "runs/distributed")]
+    pub out: PathBuf,
+    /// Episodes per environment for the final evaluation (0 = skip it).
+    #[arg(long, default_value_t = 100)]
+    pub eval_episodes: usize,
+    /// Repeats of the final evaluation.
+    #[arg(long, default_value_t = 3)]
+    pub eval_repeats: usize,
+    /// Threads of each process's libtorch (1 suits a 2-core machine).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+}
+
+/// Starts one child with its log file, `OMP_NUM_THREADS`, and a parent-death signal.
+fn spawn(bin: &Path, args: &[String], name: &str, logs: &Path, threads: usize) -> Result<Proc> {
+    let log = std::fs::File::create(logs.join(format!("{name}.log")))
+        .with_context(|| format!("creating the log of {name}"))?;
+    let mut cmd = Command::new(bin);
+    cmd.args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .env("OMP_NUM_THREADS", threads.to_string())
+        .env("OMP_WAIT_POLICY", "PASSIVE");
+    if std::env::var_os("RUST_LOG").is_none() {
+        cmd.env("RUST_LOG", "info");
+    }
+    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("starting {} ({})", name, bin.display()))?;
+    Ok(Proc {
+        name: name.to_owned(),
+        child,
+    })
+}
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating acrnav")?;
+    let p = exe.with_file_name(name);
+    if !p.exists() {
+        bail!(
+            "{} not found next to {}: build the workspace (`cargo build --release --workspace`)",
+            name,
+            exe.display()
+        );
+    }
+    Ok(p)
+}
+
+/// Waits for a child to write its address file; fails early if the child dies.
+fn wait_addr(path: &Path, proc: &mut Proc, timeout: Duration) -> Result<String> {
+    let t = Instant::now();
+    loop {
+        if let Ok(s) = std::fs::read_to_string(path) {
+            if !s.trim().is_empty() {
+                return Ok(s.trim().to_owned());
+            }
+        }
+        if let Some(status) = proc.child.try_wait()? {
+            bail!(
+                "{} exited ({status}) before it was ready; see its log",
+                proc.name
+            );
+        }
+        if t.elapsed() > timeout {
+            bail!("{} was not ready after {:?}", proc.name, timeout);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Sends SIGTERM and waits up to `grace`, then SIGKILL.
+fn stop(proc: &mut Proc, grace: Duration) -> Option<std::process::ExitStatus> {
+    let pid = proc.child.id() as i32;
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe {
+        libc::kill(pid, libc::SIGTERM);
+    }
+    let t = Instant::now();
+    while t.elapsed() < grace {
+        if let Ok(Some(s)) = proc.child.try_wait() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = proc.child.kill();
+    proc.child.wait().ok()
+}
+
+/// A run name for iceoryx2 that is stable for one run directory (so a restart finds and cleans
+/// its predecessor's stale resources) and distinct between directories.
+fn run_name(out: &Path) -> String {
+    let abs = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
+    let h = crc32fast::hash(abs.display().to_string().as_bytes());
+    format!("r{h:08x}")
+}
+
+async fn stats(addr: &str) -> Option<Stats> {
+    let mut c = tokio::time::timeout(
+        Duration::from_secs(1),
+        MonitorClient::connect(format!("http://{addr}")),
+    )
+    .await
+    .ok()?
+    .ok()?;
+    let mut req = tonic::Request::new(StatsRequest {});
+    req.set_timeout(Duration::from_secs(1));
+    c.get_stats(req).await.ok().map(tonic::Response::into_inner)
+}
+
+fn value(s: &Option<Stats>, key: &str) -> f64 {
+    s.as_ref()
+        .and_then(|s| s.counters.get(key).or_else(|| s.gauges.get(key)).copied())
+        .unwrap_or(0.0)
+}
+
+/// `acrnav run`.
+pub fn run(args: &RunArgs) -> Result<()> {
+    let mut cfg = match &args.config {
+        Some(p) => TrainConfig::from_toml_str(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            &p.display().to_string(),
+        )?,
+        None => TrainConfig::new(args.algo.unwrap_or(Algo::AcrTd3)),
+    };
+    if let Some(a) = args.algo {
+        cfg.algo = a;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    if let Some(n) = args.actors {
+        cfg.distributed.actors = n;
+    }
+    if let Some(t) = &args.transport {
+        cfg.distributed.transport = match t.as_str() {
+            "shm" => Transport::Shm,
+            "grpc" => Transport::Grpc,
+            other => bail!("--transport `{other}`: expected shm or grpc"),
+        };
+    }
+    if let Some(s) = args.steps {
+        cfg.train.total_env_steps = s;
+    }
+    if let Some(m) = args.minutes {
+        cfg.train.max_minutes = m;
+    }
+    cfg.validate()?;
+    let out = &args.out;
+    let logs = out.join("logs");
+    let addrs = out.join("addr");
+    for d in [out, &logs, &addrs] {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    for f in std::fs::read_dir(&addrs)? {
+        let _ = std::fs::remove_file(f?.path());
+    }
+    let cfg_path = out.join("config.toml");
+    std::fs::write(&cfg_path, toml::to_string(&cfg)?)
+        .with_context(|| format!("writing {}", cfg_path.display()))?;
+    let env_path = out.join("env.toml");
+    std::fs::write(&env_path, toml::to_string(&cfg.env)?)
+        .with_context(|| format!("writing {}", env_path.display()))?;
+    let run = run_name(out);
+    let cleaned = acrnav_proto::shm::cleanup_stale(&run).unwrap_or_default();
+    if cleaned.removed > 0 {
+        eprintln!(
+            "removed the iceoryx2 resources of {} dead processes of an earlier run",
+            cleaned.removed
+        );
+    }
+    let actors = cfg.distributed.actors;
+    let threads = args.threads;
+    let d = cfg.layout().obs_dim();
+    let cfg_arg = cfg_path.display().to_string();
+    let mut procs: Vec<Proc> = Vec::new();
+    let result = (|| -> Result<()> {
+        let shm = cfg.distributed.transport != Transport::Grpc;
+        let mut replay_args = vec![
+            "--listen".into(),
+            "127.0.0.1:0".into(),
+            "--addr-file".into(),
+            addrs.join("replay").display().to_string(),
+            "--run".into(),
+            run.clone(),
+            "--obs-dim".into(),
+            d.to_string(),
+            "--act-dim".into(),
+            "2".into(),
+            "--capacity".into(),
+            cfg.train.replay_capacity.to_string(),
+            "--checkpoint-dir".into(),
+            out.join("replay").display().to_string(),
+            "--checkpoint-every-s".into(),
+            cfg.distributed.replay_checkpoint_every_s.to_string(),
+            "--max-actors".into(),
+            actors.to_string(),
+            "--min-size-to-sample".into(),
+            cfg.train
+                .warmup_steps
+                .max(cfg.agent.batch_size as u64)
+                .to_string(),
+        ];
+        if !shm {
+            replay_args.push("--no-shm".into());
+        }
+        procs.push(spawn(
+            &sibling("replay-server")?,
+            &replay_args,
+            "replay-server",
+            &logs,
+            threads,
+        )?);
+        let replay = wait_addr(
+            &addrs.join("replay"),
+            &mut procs[0],
+            Duration::from_secs(60),
+        )?;
+        let mut learner_args = vec![
+            "--config".into(),
+            cfg_arg.clone(),
+            "--replay".into(),
+            format!("http://{replay}"),
+            "--listen".into(),
+            "127.0.0.1:0".into(),
+            "--addr-file".into(),
+            addrs.join("learner").display().to_string(),
+            "--run".into(),
+            run.clone(),
+            "--out".into(),
+            out.display().to_string(),
+            "--max-actors".into(),
+            actors.to_string(),
+        ];
+        if !shm {
+            learner_args.push("--no-shm".into());
+        }
+        procs.push(spawn(
+            &sibling("learner")?,
+            &learner_args,
+            "learner",
+            &logs,
+            threads,
+        )?);
+        let learner = wait_addr(
+            &addrs.join("learner"),
+            &mut procs[1],
+            Duration::from_secs(60),
+        )?;
+        let worker = sibling("actor-worker")?;
+        for i in 0..actors {
+            let a = vec![
+                "--config".into(),
+                cfg_arg.clone(),
+                "--actor-index".into(),
+                i.to_string(),
+                "--replay".into(),
+                format!("http://{replay}"),
+                "--learner".into(),
+                format!("http://{learner}"),
+                "--run".into(),
+                run.clone(),
+                "--transport".into(),
+                if shm { "shm" } else { "grpc" }.into(),
+                "--addr-file".into(),
+                addrs.join(format!("actor-{i}")).display().to_string(),
+                "--max-actors".into(),
+                actors.to_string(),
+            ];
+            procs.push(spawn(&worker, &a, &format!("actor-{i}"), &logs, threads)?);
+        }
+        monitor(&cfg, out, &replay, &learner, &mut procs)
+    })();
+    // Actors first (they flush their last batch), then the learner (final checkpoint and
+    // policy), then the replay-server (final replay checkpoint).
+    let mut order: Vec<usize> = (2..procs.len()).collect();
+    order.extend([1, 0].into_iter().filter(|i| *i < procs.len()));
+    for i in order {
+        let grace = if i <= 1 { 120 } else { 20 };
+        match stop(&mut procs[i], Duration::from_secs(grace)) {
+            Some(s) if s.success() => {}
+            Some(s) => eprintln!(
+                "{} ended with {s}; see {}",
+                procs[i].name,
+                logs.join(format!("{}.log", procs[i].name)).display()
+            ),
+            None => eprintln!("{} could not be waited for", procs[i].name),
+        }
+    }
+    let cleaned = acrnav_proto::shm::cleanup_stale(&run).unwrap_or_default();
+    if cleaned.failed > 0 {
+        eprintln!(
+            "{} stale iceoryx2 nodes could not be removed",
+            cleaned.failed
+        );
+    }
+    result?;
+    let metrics = out.join("metrics.jsonl");
+    if metrics.exists() {
+        crate::train::plot_curves(
+            &metrics,
+            &out.join("curves.png"),
+            &format!("{} distributed ({} actors)", cfg.algo.display(), actors),
+        )?;
+    }
+    let policy = out.join("policy.safetensors");
+    if args.eval_episodes > 0 && policy.exists() {
+        eprintln!("evaluating {} on env1, env2, env3", policy.display());
+        crate::eval::run(&crate::eval::EvalArgs {
+            policy,
+            scenarios: vec!["env1".into(), "env2".into(), "env3".into()],
+            episodes: args.eval_episodes,
+            repeats: args.eval_repeats,
+            seed: 1000,
+            config: Some(env_path),
+            out: out.join("eval"),
+            label: None,
+        })?;
+    }
+    Ok(())
+}
+
+/// The progress display and the stop conditions: budget, time, a child's death, a signal.
+fn monitor(
+    cfg: &TrainConfig,
+    out: &Path,
+    replay: &str,
+    learner: &str,
+    procs: &mut [Proc],
+) -> Result<()> {
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C / SIGTERM handler")?;
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let budget = cfg.train.total_env_steps;
+    let bar = ProgressBar::new(budget);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {human_pos}/{human_len} env steps {msg}",
+        )
+        .expect("template")
+        .progress_chars("=> "),
+    );
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out.join("metrics.jsonl"))?;
+    let started = Instant::now();
+    let mut last_log = Instant::now() - Duration::from_secs(10);
+    let mut prev: Option<(Instant, f64, f64)> = None;
+    loop {
+        if interrupted.load(Ordering::SeqCst) {
+            bar.abandon_with_message("stopping (signal)");
+            return Ok(());
+        }
+        for p in procs.iter_mut() {
+            if let Some(status) = p.child.try_wait()? {
+                bar.abandon();
+                bail!(
+                    "{} exited unexpectedly ({status}); see logs/{}.log",
+                    p.name,
+                    p.name
+                );
+            }
+        }
+        let (rs, ls) = rt.block_on(async { tokio::join!(stats(replay), stats(learner)) });
+        let steps = value(&rs, "inserted_total");
+        let updates = value(&ls, "updates_total");
+        let now = Instant::now();
+        let (sps, ups) = match prev {
+            Some((t, s, u)) => {
+                let dt = now.duration_since(t).as_secs_f64().max(1e-9);
+                ((steps - s) / dt, (updates - u) / dt)
+            }
+            None => (0.0, 0.0),
+        };
+        prev = Some((now, steps, updates));
+        let lag = ls.as_ref().map_or(0, |s| {
+            s.actors.iter().map(|a| a.policy_lag).max().unwrap_or(0)
+        });
+        let success = value(&rs, "success_rate_recent");
+        bar.set_position(steps as u64);
+        bar.set_message(format!(
+            "| ep {} | success {:.0}% | {:.0} steps/s | {:.0} upd/s | policy v{} lag {}",
+            value(&rs, "episodes_total"),
+            100.0 * success,
+            sps,
+            ups,
+            value(&ls, "policy_version"),
+            lag
+        ));
+        if last_log.elapsed() >= Duration::from_secs(5) {
+            last_log = Instant::now();
+            let line = serde_json::json!({
+                "kind": "train",
+                "env_steps": steps,
+                "episodes": value(&rs, "episodes_total"),
+                "success_rate": success,
+                "updates": updates,
+                "env_steps_per_s": sps,
+                "updates_per_s": ups,
+                "policy_version": value(&ls, "policy_version"),
+                "max_policy_lag": lag,
+                "critic_loss": value(&ls, "loss_critic"),
+                "q_mean": value(&ls, "q_mean"),
+                "actor_q_loss": ls.as_ref().and_then(|s| s.gauges.get("loss_actor_q").copied()),
+                "acr_smooth": ls.as_ref().and_then(|s| s.gauges.get("loss_acr_smooth").copied()),
+                "acr_obstacle": ls.as_ref().and_then(|s| s.gauges.get("loss_acr_obstacle").copied()),
+                "acr_boundary": ls.as_ref().and_then(|s| s.gauges.get("loss_acr_boundary").copied()),
+                "alpha": ls.as_ref().and_then(|s| s.gauges.get("sac_alpha").copied()),
+                "buffer_size": value(&rs, "buffer_size"),
+                "wall_s": started.elapsed().as_secs_f64(),
+            });
+            writeln!(metrics, "{line}")?;
+        }
+        if steps as u64 >= budget {
+            bar.finish_with_message("budget reached");
+            return Ok(());
+        }
+        if cfg.train.max_minutes > 0.0
+            && started.elapsed().as_secs_f64() >= cfg.train.max_minutes * 60.0
+        {
+            bar.finish_with_message("time budget reached");
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}

@@ -1,0 +1,722 @@
+//! `acrnav-learner-service`: the learner process of the distributed run. It keeps a few sampled
+//! batches in flight from the replay-server (`Replay.SampleStream`), applies the updates of the
+//! `acrnav-learner` library (DDPG, TD3, ACR-TD3 or SAC, tch on CPU), publishes the policy every
+//! `distributed.publish_every` updates (a `Policy.Watch` stream for any host, iceoryx2 for this
+//! host), checkpoints (agent weights, optimiser moments, RNG state, policy version) and resumes
+//! from its checkpoint, and serves monitoring (`acrnav.v1.Monitor`, `grpc.health.v1`, reflection).
+//!
+//! Threads: the updates run on their own OS thread (tch is synchronous); the tokio runtime carries
+//! the sampling stream, the gRPC servers and the watch streams.
+//!
+//! Resume: `<out>/learner/` holds `agent.safetensors`, `agent.json` and `learner.json` (policy
+//! version, updates). A restarted learner loads them, republishes its policy under the same
+//! version, and continues; what is lost is the updates since the last checkpoint
+//! (`--checkpoint-every-s`, and always at a clean stop).
+//!
+//! # Layout
+//! - [`LearnerArgs`]: the flags; [`run`]: the process.
+//! - `PolicyService`, `MonitorService`: the gRPC services; `train_loop`: the update thread.
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use acrnav_learner::train::TrainConfig;
+use acrnav_learner::{Agent, TensorBatch, UpdateStats};
+use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
+use acrnav_proto::v1::monitor_server::{Monitor, MonitorServer};
+use acrnav_proto::v1::policy_server::{Policy, PolicyServer};
+use acrnav_proto::v1::replay_client::ReplayClient;
+use acrnav_proto::v1::{
+    ActorReport, ActorReportAck, ActorStatus, GetPolicyRequest, PolicyWeights, SampleStreamRequest,
+    SampledBatch, Stats, StatsRequest, WatchPolicyRequest,
+};
+use anyhow::Context as _;
+use serde::{Deserialize, Serialize};
+use tokio::sync::{mpsc, watch};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::{Endpoint, Server};
+use tonic::{Request, Response, Status};
+use tracing::{debug, info, warn};
+
+/// Action dimension (v, omega).
+const ACT_DIM: u32 = 2;
+
+/// The learner's flags.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(
+    name = "learner",
+    about = "acrnav learner: replay batches in, updates, versioned policies out"
+)]
+pub struct LearnerArgs {
+    /// The run's training config (TOML: algo, seed, `[agent]`, `[train]`, `[distributed]`, `[env]`).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The replay-server's gRPC address.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub replay: String,
+    /// gRPC address to serve `Policy`, `Monitor`, health and reflection on (port 0 = any).
+    #[arg(long, default_value = "127.0.0.1:50052")]
+    pub listen: SocketAddr,
+    /// Write the bound address to this file.
+    #[arg(long)]
+    pub addr_file: Option<PathBuf>,
+    /// The iceoryx2 run name (policy service `acrnav/<run>/policy`).
+    #[arg(long, default_value = "acrnav")]
+    pub run: String,
+    /// Do not publish policies over shared memory.
+    #[arg(long)]
+    pub no_shm: bool,
+    /// Run directory: `learner/` (checkpoint), `learner-metrics.jsonl`, `policy.safetensors`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Stop after this many updates in total (0 = until stopped).
+    #[arg(long, default_value_t = 0)]
+    pub max_updates: u64,
+    /// Checkpoint every this many seconds (0 = only at the end).
+    #[arg(long, default_value_t = 60.0)]
+    pub checkpoint_every_s: f64,
+    /// Shared-memory limits: the number of actors the services are sized for (default: `distributed.actors`).
+    #[arg(long)]
+    pub max_actors: Option<usize>,
+}
+
+/// What `learner.json` holds next to the agent checkpoint.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
+pub struct LearnerState {
+    /// Last published policy version.
+    pub policy_version: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Batches received.
+    pub batches: u64,
+}
+
+#[derive(Debug, Clone)]
+struct ActorSeen {
+    policy_version: u64,
+    env_steps: u64,
+    episodes: u64,
+    seen: Instant,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Losses {
+    critic: f64,
+    q_mean: f64,
+    actor: Option<f64>,
+    actor_q: Option<f64>,
+    smooth: Option<f64>,
+    obstacle: Option<f64>,
+    boundary: Option<f64>,
+    alpha: Option<f64>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    updates: AtomicU64,
+    batches: AtomicU64,
+    version: AtomicU64,
+    checkpoints: AtomicU64,
+    sample_errors: AtomicU64,
+    bad_batches: AtomicU64,
+    replay_inserted: AtomicU64,
+    waiting_ns: AtomicU64,
+    losses: Mutex<Losses>,
+    rate: Mutex<(f64, Option<(Instant, u64)>)>,
+    actors: Mutex<HashMap<String, ActorSeen>>,
+}
+
+/// Runs the learner until `shutdown` completes or `max_updates` is reached; always ends with a
+/// checkpoint and `policy.safetensors`.
+pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.config)
+        .with_context(|| format!("reading the config {}", args.config.display()))?;
+    let cfg = TrainConfig::from_toml_str(&text, &args.config.display().to_string())?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating the run directory {}", args.out.display()))?;
+    let ck_dir = args.out.join("learner");
+    let (agent, state) = if ck_dir.join("agent.json").exists() {
+        let agent = Agent::load(&ck_dir).context("loading the learner checkpoint")?;
+        let state: LearnerState = serde_json::from_str(
+            &std::fs::read_to_string(ck_dir.join("learner.json"))
+                .with_context(|| format!("reading {}", ck_dir.join("learner.json").display()))?,
+        )
+        .context("parsing learner.json")?;
+        info!(
+            updates = state.updates,
+            version = state.policy_version,
+            "resumed from the checkpoint"
+        );
+        (agent, state)
+    } else {
+        let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)?;
+        (agent, LearnerState::default())
+    };
+    let obs_dim = cfg.layout().obs_dim() as u32;
+    let shared = Arc::new(Shared::default());
+    shared.updates.store(state.updates, Ordering::Relaxed);
+    shared.batches.store(state.batches, Ordering::Relaxed);
+    shared
+        .version
+        .store(state.policy_version, Ordering::Relaxed);
+    let (policy_tx, policy_rx) = watch::channel::<Option<Arc<PolicyWeights>>>(None);
+    if state.policy_version > 0 {
+        let bytes = agent.policy_bytes()?;
+        policy_tx.send_replace(Some(Arc::new(PolicyWeights {
+            version: state.policy_version,
+            learner_step: state.updates,
+            safetensors: bytes,
+            obs_dim,
+            act_dim: ACT_DIM,
+        })));
+    }
+
+    let listener = tokio::net::TcpListener::bind(args.listen)
+        .await
+        .with_context(|| format!("binding {}", args.listen))?;
+    let addr = listener.local_addr()?;
+    if let Some(f) = &args.addr_file {
+        let tmp = f.with_extension("tmp");
+        std::fs::write(&tmp, addr.to_string())
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, f).with_context(|| format!("writing {}", f.display()))?;
+    }
+    info!(%addr, algo = cfg.algo.name(), "learner serving");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<PolicyServer<PolicyService>>()
+        .await;
+    health_reporter
+        .set_serving::<MonitorServer<MonitorService>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .context("building the reflection service")?;
+    let policy_service = PolicyService {
+        latest: policy_rx.clone(),
+        shared: shared.clone(),
+    };
+    let monitor = MonitorService {
+        shared: shared.clone(),
+        started: Instant::now(),
+        algo: cfg.algo.name().to_owned(),
+    };
+    let server_stop = stop.clone();
+    let server = tokio::spawn(
+        Server::builder()
+            .add_service(health)
+            .add_service(reflection)
+            .add_service(
+                PolicyServer::new(policy_service)
+                    .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES),
+            )
+            .add_service(MonitorServer::new(monitor))
+            .serve_with_incoming_shutdown(
+                tokio_stream::wrappers::TcpListenerStream::new(listener),
+                wait_flag(server_stop),
+            ),
+    );
+
+    let prefetch = cfg.distributed.prefetch as usize;
+    let (batch_tx, batch_rx) = std::sync::mpsc::sync_channel::<SampledBatch>(prefetch);
+    let sampler = tokio::spawn(sample_loop(
+        args.replay.clone(),
+        cfg.agent.batch_size as u32,
+        cfg.distributed.prefetch,
+        batch_tx,
+        shared.clone(),
+        stop.clone(),
+    ));
+    let limits = ShmLimits::for_actors(args.max_actors.unwrap_or(cfg.distributed.actors).max(1));
+    let t = TrainThread {
+        agent,
+        cfg: cfg.clone(),
+        obs_dim: obs_dim as usize,
+        shared: shared.clone(),
+        policy_tx,
+        stop: stop.clone(),
+        batches: batch_rx,
+        ck_dir,
+        out: args.out.clone(),
+        shm: (!args.no_shm).then(|| (args.run.clone(), limits)),
+        max_updates: args.max_updates,
+        checkpoint_every: Duration::from_secs_f64(args.checkpoint_every_s.max(0.0)),
+    };
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let trainer = std::thread::Builder::new()
+        .name("update".into())
+        .spawn(move || {
+            let r = t.run();
+            let _ = done_tx.send(());
+            r
+        })?;
+    tokio::select! {
+        () = shutdown => info!("stop requested"),
+        _ = done_rx => info!("update loop ended"),
+    }
+    stop.store(true, Ordering::SeqCst);
+    let result = tokio::task::spawn_blocking(move || trainer.join())
+        .await?
+        .map_err(|_| anyhow::anyhow!("the update thread panicked"))?;
+    sampler.abort();
+    // Graceful, but bounded: a client that keeps its connection open must not hold us up.
+    let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    info!(
+        updates = shared.updates.load(Ordering::Relaxed),
+        version = shared.version.load(Ordering::Relaxed),
+        "learner stopped"
+    );
+    result
+}
+
+async fn wait_flag(flag: Arc<AtomicBool>) {
+    while !flag.load(Ordering::SeqCst) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn sample_loop(
+    addr: String,
+    batch_size: u32,
+    prefetch: u32,
+    tx: std::sync::mpsc::SyncSender<SampledBatch>,
+    shared: Arc<Shared>,
+    stop: Arc<AtomicBool>,
+) {
+    let Ok(endpoint) = Endpoint::from_shared(addr.clone()) else {
+        warn!(%addr, "not a valid replay-server address");
+        return;
+    };
+    let endpoint = endpoint
+        .connect_timeout(Duration::from_secs(2))
+        .tcp_nodelay(true)
+        .initial_stream_window_size(8 << 20)
+        .initial_connection_window_size(32 << 20);
+    let mut wait = Duration::from_millis(100);
+    while !stop.load(Ordering::SeqCst) {
+        let channel = match endpoint.connect().await {
+            Ok(c) => c,
+            Err(e) => {
+                debug!(%addr, error = %e, "replay-server not reachable; retrying");
+                tokio::time::sleep(wait).await;
+                wait = (wait * 2).min(Duration::from_secs(5));
+                continue;
+            }
+        };
+        wait = Duration::from_millis(100);
+        let mut client =
+            ReplayClient::new(channel).max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
+        let mut stream = match client
+            .sample_stream(SampleStreamRequest {
+                batch_size,
+                prefetch,
+                max_batches: 0,
+            })
+            .await
+        {
+            Ok(s) => s.into_inner(),
+            Err(status) => {
+                shared.sample_errors.fetch_add(1, Ordering::Relaxed);
+                debug!(%status, "sample stream refused; retrying");
+                tokio::time::sleep(Duration::from_millis(500)).await;
+                continue;
+            }
+        };
+        loop {
+            match stream.message().await {
+                Ok(Some(b)) => {
+                    shared
+                        .replay_inserted
+                        .store(b.total_inserted, Ordering::Relaxed);
+                    // The update thread drains the channel; block this task, not the runtime.
+                    let tx = tx.clone();
+                    match tokio::task::spawn_blocking(move || tx.send(b)).await {
+                        Ok(Ok(())) => {}
+                        _ => return,
+                    }
+                }
+                Ok(None) => break,
+                Err(status) => {
+                    shared.sample_errors.fetch_add(1, Ordering::Relaxed);
+                    warn!(%status, "sample stream failed; reconnecting");
+                    break;
+                }
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+struct TrainThread {
+    agent: Agent,
+    cfg: TrainConfig,
+    obs_dim: usize,
+    shared: Arc<Shared>,
+    policy_tx: watch::Sender<Option<Arc<PolicyWeights>>>,
+    stop: Arc<AtomicBool>,
+    batches: std::sync::mpsc::Receiver<SampledBatch>,
+    ck_dir: PathBuf,
+    out: PathBuf,
+    shm: Option<(String, ShmLimits)>,
+    max_updates: u64,
+    checkpoint_every: Duration,
+}
+
+impl TrainThread {
+    fn run(mut self) -> anyhow::Result<()> {
+        let shm = match &self.shm {
+            Some((run, limits)) => Some(
+                ShmPolicyPublisher::new(run, "learner", limits)
+                    .context("opening the shared-memory policy service")?,
+            ),
+            None => None,
+        };
+        if let Some(p) = &shm {
+            if let Some(w) = self.policy_tx.borrow().clone() {
+                p.publish(
+                    w.version,
+                    w.learner_step,
+                    w.obs_dim,
+                    w.act_dim,
+                    &w.safetensors,
+                )?;
+            }
+        }
+        let metrics_path = self.out.join("learner-metrics.jsonl");
+        let mut metrics = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&metrics_path)
+            .with_context(|| format!("opening {}", metrics_path.display()))?;
+        let mut last_ck = Instant::now();
+        let mut last_log = Instant::now();
+        let mut window: Vec<UpdateStats> = Vec::new();
+        let mut last_conn = Instant::now();
+        loop {
+            if self.stop.load(Ordering::SeqCst) {
+                break;
+            }
+            let updates = self.shared.updates.load(Ordering::Relaxed);
+            if self.max_updates > 0 && updates >= self.max_updates {
+                break;
+            }
+            if let Some(p) = &shm {
+                if last_conn.elapsed() >= Duration::from_millis(200) {
+                    last_conn = Instant::now();
+                    let _ = p.update_connections();
+                }
+            }
+            let waited = Instant::now();
+            let b = match self.batches.recv_timeout(Duration::from_millis(100)) {
+                Ok(b) => b,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            };
+            self.shared
+                .waiting_ns
+                .fetch_add(waited.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            if b.obs_dim as usize != self.obs_dim || b.act_dim != ACT_DIM {
+                self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
+                warn!(
+                    obs_dim = b.obs_dim,
+                    act_dim = b.act_dim,
+                    "batch of the wrong dimensions"
+                );
+                continue;
+            }
+            let batch = match TensorBatch::from_slices(
+                &b.obs,
+                &b.actions,
+                &b.rewards,
+                &b.next_obs,
+                &b.terminated,
+                self.obs_dim,
+            ) {
+                Ok(t) => t,
+                Err(e) => {
+                    self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
+                    warn!(error = %e, "refused a batch");
+                    continue;
+                }
+            };
+            self.shared.batches.fetch_add(1, Ordering::Relaxed);
+            let stats = self.agent.update(&batch);
+            let updates = self.shared.updates.fetch_add(1, Ordering::Relaxed) + 1;
+            self.record(&stats);
+            window.push(stats);
+            if updates.is_multiple_of(self.cfg.distributed.publish_every) {
+                self.publish(shm.as_ref())?;
+            }
+            if last_log.elapsed() >= Duration::from_secs(5) {
+                last_log = Instant::now();
+                self.log(&mut metrics, &window)?;
+                window.clear();
+            }
+            if !self.checkpoint_every.is_zero() && last_ck.elapsed() >= self.checkpoint_every {
+                last_ck = Instant::now();
+                self.checkpoint()?;
+            }
+        }
+        if self.shared.updates.load(Ordering::Relaxed) > 0 {
+            self.publish(shm.as_ref())?;
+        }
+        self.checkpoint()?;
+        Ok(())
+    }
+
+    fn record(&self, s: &UpdateStats) {
+        let mut l = self.shared.losses.lock().expect("losses");
+        l.critic = s.critic_loss;
+        l.q_mean = s.q_mean;
+        l.actor = s.actor_loss.or(l.actor);
+        l.actor_q = s.actor_q_loss.or(l.actor_q);
+        l.smooth = s.acr_smooth.or(l.smooth);
+        l.obstacle = s.acr_obstacle.or(l.obstacle);
+        l.boundary = s.acr_boundary.or(l.boundary);
+        l.alpha = s.alpha.or(l.alpha);
+    }
+
+    fn publish(&self, shm: Option<&ShmPolicyPublisher>) -> anyhow::Result<()> {
+        let bytes = self.agent.policy_bytes()?;
+        let version = self.shared.version.fetch_add(1, Ordering::Relaxed) + 1;
+        let step = self.shared.updates.load(Ordering::Relaxed);
+        if let Some(p) = shm {
+            if let Err(e) = p.publish(version, step, self.obs_dim as u32, ACT_DIM, &bytes) {
+                warn!(error = %e, "publishing the policy over shared memory failed");
+            }
+        }
+        self.policy_tx.send_replace(Some(Arc::new(PolicyWeights {
+            version,
+            learner_step: step,
+            safetensors: bytes,
+            obs_dim: self.obs_dim as u32,
+            act_dim: ACT_DIM,
+        })));
+        Ok(())
+    }
+
+    fn log(&self, out: &mut std::fs::File, window: &[UpdateStats]) -> anyhow::Result<()> {
+        use std::io::Write as _;
+        if window.is_empty() {
+            return Ok(());
+        }
+        let mean = |f: &dyn Fn(&UpdateStats) -> Option<f64>| {
+            let v: Vec<f64> = window.iter().filter_map(f).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let line = serde_json::json!({
+            "updates": self.shared.updates.load(Ordering::Relaxed),
+            "policy_version": self.shared.version.load(Ordering::Relaxed),
+            "replay_inserted": self.shared.replay_inserted.load(Ordering::Relaxed),
+            "critic_loss": mean(&|s| Some(s.critic_loss)),
+            "q_mean": mean(&|s| Some(s.q_mean)),
+            "actor_loss": mean(&|s| s.actor_loss),
+            "acr_smooth": mean(&|s| s.acr_smooth),
+            "acr_obstacle": mean(&|s| s.acr_obstacle),
+            "acr_boundary": mean(&|s| s.acr_boundary),
+            "alpha": mean(&|s| s.alpha),
+        });
+        writeln!(out, "{line}").context("writing learner metrics")?;
+        Ok(())
+    }
+
+    fn checkpoint(&self) -> anyhow::Result<()> {
+        self.agent
+            .save(&self.ck_dir)
+            .context("saving the learner checkpoint")?;
+        let state = LearnerState {
+            policy_version: self.shared.version.load(Ordering::Relaxed),
+            updates: self.shared.updates.load(Ordering::Relaxed),
+            batches: self.shared.batches.load(Ordering::Relaxed),
+        };
+        write_atomic(
+            &self.ck_dir.join("learner.json"),
+            serde_json::to_string_pretty(&state)?.as_bytes(),
+        )?;
+        self.agent
+            .export_policy(&self.out.join("policy.safetensors"))
+            .context("exporting the policy")?;
+        self.shared.checkpoints.fetch_add(1, Ordering::Relaxed);
+        debug!(updates = state.updates, "checkpoint written");
+        Ok(())
+    }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+}
+
+#[derive(Debug)]
+struct PolicyService {
+    latest: watch::Receiver<Option<Arc<PolicyWeights>>>,
+    shared: Arc<Shared>,
+}
+
+#[tonic::async_trait]
+impl Policy for PolicyService {
+    async fn get_latest(
+        &self,
+        _request: Request<GetPolicyRequest>,
+    ) -> Result<Response<PolicyWeights>, Status> {
+        match self.latest.borrow().clone() {
+            Some(w) => Ok(Response::new((*w).clone())),
+            None => Err(Status::unavailable("no policy published yet")),
+        }
+    }
+
+    type WatchStream = ReceiverStream<Result<PolicyWeights, Status>>;
+
+    async fn watch(
+        &self,
+        request: Request<WatchPolicyRequest>,
+    ) -> Result<Response<Self::WatchStream>, Status> {
+        let req = request.into_inner();
+        let mut rx = self.latest.clone();
+        let (tx, out) = mpsc::channel(2);
+        tokio::spawn(async move {
+            let mut sent = req.after_version;
+            loop {
+                let w = rx.borrow_and_update().clone();
+                if let Some(w) = w {
+                    if w.version > sent {
+                        sent = w.version;
+                        if tx.send(Ok((*w).clone())).await.is_err() {
+                            return;
+                        }
+                    }
+                }
+                if rx.changed().await.is_err() {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(out)))
+    }
+
+    async fn report(
+        &self,
+        request: Request<ActorReport>,
+    ) -> Result<Response<ActorReportAck>, Status> {
+        let r = request.into_inner();
+        if r.actor_id.is_empty() || r.actor_id.len() > 128 {
+            return Err(Status::invalid_argument(
+                "actor_id must be 1 to 128 bytes long",
+            ));
+        }
+        self.shared.actors.lock().expect("actors").insert(
+            r.actor_id,
+            ActorSeen {
+                policy_version: r.policy_version,
+                env_steps: r.env_steps,
+                episodes: r.episodes,
+                seen: Instant::now(),
+            },
+        );
+        Ok(Response::new(ActorReportAck {
+            latest_version: self.shared.version.load(Ordering::Relaxed),
+        }))
+    }
+}
+
+#[derive(Debug)]
+struct MonitorService {
+    shared: Arc<Shared>,
+    started: Instant,
+    algo: String,
+}
+
+#[tonic::async_trait]
+impl Monitor for MonitorService {
+    async fn get_stats(&self, _request: Request<StatsRequest>) -> Result<Response<Stats>, Status> {
+        let s = &self.shared;
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed) as f64;
+        let up = self.started.elapsed().as_secs_f64();
+        let updates = s.updates.load(Ordering::Relaxed);
+        let rate = {
+            let mut r = s.rate.lock().expect("rate");
+            let now = Instant::now();
+            if let Some((t, u)) = r.1 {
+                let dt = now.duration_since(t).as_secs_f64();
+                if dt >= 0.5 {
+                    r.0 = (updates - u) as f64 / dt;
+                    r.1 = Some((now, updates));
+                }
+            } else {
+                r.1 = Some((now, updates));
+            }
+            r.0
+        };
+        let version = s.version.load(Ordering::Relaxed);
+        let l = *s.losses.lock().expect("losses");
+        let mut gauges: HashMap<String, f64> = [
+            ("learner_step", updates as f64),
+            ("policy_version", version as f64),
+            ("updates_per_s", rate),
+            ("loss_critic", l.critic),
+            ("q_mean", l.q_mean),
+            ("replay_inserted", get(&s.replay_inserted)),
+            ("waiting_for_batches_s", get(&s.waiting_ns) * 1e-9),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect();
+        for (k, v) in [
+            ("loss_actor", l.actor),
+            ("loss_actor_q", l.actor_q),
+            ("loss_acr_smooth", l.smooth),
+            ("loss_acr_obstacle", l.obstacle),
+            ("loss_acr_boundary", l.boundary),
+            ("sac_alpha", l.alpha),
+        ] {
+            if let Some(v) = v {
+                gauges.insert(k.to_owned(), v);
+            }
+        }
+        let counters = [
+            ("updates_total", updates as f64),
+            ("batches_total", get(&s.batches)),
+            ("policy_versions_total", version as f64),
+            ("checkpoints_total", get(&s.checkpoints)),
+            ("sample_errors_total", get(&s.sample_errors)),
+            ("bad_batches_total", get(&s.bad_batches)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect();
+        let actors = s
+            .actors
+            .lock()
+            .expect("actors")
+            .iter()
+            .map(|(id, a)| ActorStatus {
+                actor_id: id.clone(),
+                policy_version: a.policy_version,
+                policy_lag: version.saturating_sub(a.policy_version),
+                transitions: a.env_steps,
+                episodes: a.episodes,
+                seconds_since_seen: a.seen.elapsed().as_secs_f64(),
+            })
+            .collect();
+        Ok(Response::new(Stats {
+            component: "learner".into(),
+            instance: "learner".into(),
+            uptime_s: up,
+            counters,
+            gauges,
+            labels: [("algo".to_owned(), self.algo.clone())]
+                .into_iter()
+                .collect(),
+            actors,
+        }))
+    }
+}

@@ -1,0 +1,285 @@
+//! Launching the real binaries (built next to this crate's `learner`) and talking to them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_proto::v1::{Stats, StatsRequest};
+
+/// A binary of the workspace, next to this crate's `learner`.
+pub fn bin(name: &str) -> PathBuf {
+    let learner = PathBuf::from(env!("CARGO_BIN_EXE_learner"));
+    let p = learner.with_file_name(name);
+    assert!(
+        p.exists(),
+        "{} is not built: run the tests with `cargo test --workspace` (it builds every binary)",
+        p.display()
+    );
+    p
+}
+
+/// A unique iceoryx2 run name for one test.
+pub fn run_name(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .subsec_nanos();
+    format!("t{}{}{nanos:x}", std::process::id(), test)
+}
+
+/// A child that is killed when dropped (so a failing test leaves no process behind).
+pub struct Proc {
+    pub name: String,
+    pub child: Option<Child>,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    pub fn spawn(bin_name: &str, args: &[String], log_dir: &Path, name: &str) -> Self {
+        let log_path = log_dir.join(format!("{name}.log"));
+        let log = std::fs::File::create(&log_path).expect("log file");
+        let child = Command::new(bin(bin_name))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().expect("log"))
+            .stderr(log)
+            .env("OMP_NUM_THREADS", "1")
+            .env("RUST_LOG", "info")
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {bin_name}: {e}"));
+        Self {
+            name: name.to_owned(),
+            child: Some(child),
+            log: log_path,
+        }
+    }
+
+    /// SIGTERM, then waits (up to 60 s) and returns whether it exited successfully.
+    pub fn terminate(&mut self) -> bool {
+        let Some(mut c) = self.child.take() else {
+            return false;
+        };
+        nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(c.id() as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        )
+        .expect("kill");
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(60) {
+            if let Some(s) = c.try_wait().expect("wait") {
+                if !s.success() {
+                    self.print_log(&format!("exited with {s}"));
+                }
+                return s.success();
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+        self.print_log("did not exit within 60 s of SIGTERM");
+        false
+    }
+
+    /// Prints the tail of the child's log (for the failure message).
+    pub fn print_log(&self, why: &str) {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let tail: Vec<&str> = text.lines().rev().take(30).collect();
+        eprintln!("--- {} {why}; last lines of its log:", self.name);
+        for l in tail.iter().rev() {
+            eprintln!("{l}");
+        }
+    }
+
+    /// SIGKILL and reap.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    pub fn alive(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| c.try_wait().expect("wait").is_none())
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Waits for an address file.
+pub fn wait_addr(path: &Path, proc: &mut Proc) -> String {
+    let t = Instant::now();
+    loop {
+        if let Ok(s) = std::fs::read_to_string(path) {
+            if !s.trim().is_empty() {
+                return s.trim().to_owned();
+            }
+        }
+        assert!(proc.alive(), "{} died before it was ready", proc.name);
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "{} never wrote {}",
+            proc.name,
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+pub fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+pub async fn stats(addr: &str) -> Option<Stats> {
+    let mut c = MonitorClient::connect(format!("http://{addr}"))
+        .await
+        .ok()?;
+    c.get_stats(StatsRequest {})
+        .await
+        .ok()
+        .map(tonic::Response::into_inner)
+}
+
+pub fn get(s: &Stats, key: &str) -> f64 {
+    s.counters
+        .get(key)
+        .or_else(|| s.gauges.get(key))
+        .copied()
+        .unwrap_or_else(|| panic!("{} reports no `{key}`: {s:?}", s.component))
+}
+
+/// Polls `cond` every 200 ms until it holds; panics with `what` after `limit` (a liveness
+/// deadline, not a speed assertion: the conditions need a few seconds on an idle machine).
+pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !cond() {
+        assert!(t.elapsed() < limit, "timed out waiting for: {what}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// A small, fast training config for 3 actors.
+pub fn write_config(dir: &Path, actors: usize) -> PathBuf {
+    let text = format!(
+        r#"
+algo = "acr-td3"
+seed = 3
+
+[train]
+warmup_steps = 300
+updates_per_step = 0.25
+replay_capacity = 50000
+
+[agent]
+hidden = [32, 32]
+batch_size = 32
+
+[distributed]
+actors = {actors}
+envs_per_actor = 2
+batch_transitions = 16
+publish_every = 5
+prefetch = 2
+max_ahead_steps = 200
+"#
+    );
+    let p = dir.join("config.toml");
+    std::fs::write(&p, text).expect("config");
+    p
+}
+
+/// Replay-server arguments for a test run.
+pub fn replay_args(dir: &Path, run: &str, actors: usize) -> Vec<String> {
+    [
+        "--listen",
+        "127.0.0.1:0",
+        "--addr-file",
+        &dir.join("replay.addr").display().to_string(),
+        "--run",
+        run,
+        "--obs-dim",
+        "44",
+        "--act-dim",
+        "2",
+        "--capacity",
+        "50000",
+        "--checkpoint-dir",
+        &dir.join("replay").display().to_string(),
+        "--max-actors",
+        &actors.to_string(),
+        "--min-size-to-sample",
+        "300",
+    ]
+    .iter()
+    .map(|s| (*s).to_owned())
+    .collect()
+}
+
+pub fn learner_args(dir: &Path, cfg: &Path, run: &str, replay: &str, actors: usize) -> Vec<String> {
+    [
+        "--config",
+        &cfg.display().to_string(),
+        "--replay",
+        &format!("http://{replay}"),
+        "--listen",
+        "127.0.0.1:0",
+        "--addr-file",
+        &dir.join("learner.addr").display().to_string(),
+        "--run",
+        run,
+        "--out",
+        &dir.join("run").display().to_string(),
+        "--max-actors",
+        &actors.to_string(),
+        "--checkpoint-every-s",
+        "0",
+    ]
+    .iter()
+    .map(|s| (*s).to_owned())
+    .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn actor_args(
+    dir: &Path,
+    cfg: &Path,
+    run: &str,
+    replay: &str,
+    learner: &str,
+    index: usize,
+    transport: &str,
+    actors: usize,
+) -> Vec<String> {
+    [
+        "--config",
+        &cfg.display().to_string(),
+        "--actor-index",
+        &index.to_string(),
+        "--replay",
+        &format!("http://{replay}"),
+        "--learner",
+        &format!("http://{learner}"),
+        "--run",
+        run,
+        "--transport",
+        transport,
+        "--addr-file",
+        &dir.join(format!("actor-{index}.addr"))
+            .display()
+            .to_string(),
+        "--max-actors",
+        &actors.to_string(),
+    ]
+    .iter()
+    .map(|s| (*s).to_owned())
+    .collect()
+}
