@@ -1,10 +1,15 @@
 #!/usr/bin/env bash
-# The main job, from a fresh clone: setup (idempotent), release build, then the demo: an env3
-# episode batch with the goal-seeking policy, rendered to runs/demo/episodes.png plus JSON lines.
-# Extra arguments go to `acrnav demo` (e.g. --seed 3 --out runs/other).
+# The main job, from a fresh clone: setup (idempotent), release build, then the distributed
+# training run on this machine: replay-server, learner and 2 actor-workers as separate processes
+# over iceoryx2 shared memory (configs/repro.toml: ACR-TD3, 500k environment steps), one progress
+# display, run directory runs/distributed (resumed if it exists), then the evaluation of the final
+# policy on env1-3 (100 episodes x 3 repeats). Ctrl-C stops every process with final checkpoints.
+# Extra arguments go to `acrnav run` (e.g. --actors 4 --transport grpc --minutes 30 --out DIR).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 ./scripts/setup.sh
-cargo build --release --locked -p acrnav
-./target/release/acrnav demo "$@"
+cargo build --release --locked --workspace --bins
+# libgomp spin-waits by default, which starves the other processes on a small machine.
+export OMP_WAIT_POLICY=PASSIVE
+./target/release/acrnav run --config configs/repro.toml "$@"

@@ -136,7 +136,7 @@ impl Collector {
             obs_dim,
             actions: vec![0.0; envs * ACT_DIM],
             physical: vec![0.0; envs * ACT_DIM],
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xAC70_12),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x00AC_7012),
             noise,
             noise_std,
             eps: vec![0.0; envs * ACT_DIM],

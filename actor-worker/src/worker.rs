@@ -199,10 +199,16 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         transport: format!("{transport:?}").to_lowercase(),
         algo: cfg.algo.name().to_owned(),
     };
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .context("building the reflection service")?;
     let server_stop = stop.clone();
     let server = tokio::spawn(
         Server::builder()
             .add_service(health)
+            .add_service(reflection)
             .add_service(MonitorServer::new(monitor))
             .serve_with_incoming_shutdown(
                 tokio_stream::wrappers::TcpListenerStream::new(listener),
@@ -266,7 +272,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
     let collector = std::thread::Builder::new()
         .name("collect".into())
         .spawn(move || {
-            let r = collection_loop(loop_args);
+            let r = collection_loop(&loop_args);
             let _ = done_tx.send(());
             r
         })?;
@@ -571,7 +577,7 @@ enum Sink {
     Grpc(mpsc::Sender<TransitionBatch>),
 }
 
-fn collection_loop(a: LoopArgs) -> anyhow::Result<()> {
+fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
     let mut collector = Collector::new(
         a.scenario.clone(),
         a.env_cfg.clone(),
@@ -625,8 +631,10 @@ fn collection_loop(a: LoopArgs) -> anyhow::Result<()> {
             Some(_) => None,
             None => a.slot.latest.lock().expect("slot").take(),
         };
-        if let Some((version, step, bytes)) = incoming {
-            if version > a.stats.policy_version.load(Ordering::Relaxed) {
+        if let Some((version, step, bytes)) = incoming
+            && version > a.stats.policy_version.load(Ordering::Relaxed)
+        {
+            {
                 match PolicyNet::from_bytes(&bytes, &format!("policy v{version}")).and_then(|p| {
                     if p.layout().obs_dim() == a.obs_dim {
                         Ok(p)
@@ -668,11 +676,11 @@ fn collection_loop(a: LoopArgs) -> anyhow::Result<()> {
             .env_steps
             .store(collector.env_steps, Ordering::Relaxed);
         if collector.pending.len() >= a.batch_transitions {
-            send(&mut sink, &mut collector.pending, &a, &mut seq)?;
+            send(&mut sink, &mut collector.pending, a, &mut seq)?;
         }
     }
     if !collector.pending.is_empty() {
-        send(&mut sink, &mut collector.pending, &a, &mut seq)?;
+        send(&mut sink, &mut collector.pending, a, &mut seq)?;
     }
     Ok(())
 }

@@ -119,10 +119,10 @@ fn sibling(name: &str) -> Result<PathBuf> {
 fn wait_addr(path: &Path, proc: &mut Proc, timeout: Duration) -> Result<String> {
     let t = Instant::now();
     loop {
-        if let Ok(s) = std::fs::read_to_string(path) {
-            if !s.trim().is_empty() {
-                return Ok(s.trim().to_owned());
-            }
+        if let Ok(s) = std::fs::read_to_string(path)
+            && !s.trim().is_empty()
+        {
+            return Ok(s.trim().to_owned());
         }
         if let Some(status) = proc.child.try_wait()? {
             bail!(
@@ -462,7 +462,7 @@ fn monitor(
             value(&ls, "policy_version"),
             lag
         ));
-        if last_log.elapsed() >= Duration::from_secs(5) {
+        if last_log.elapsed() >= Duration::from_secs(2) {
             last_log = Instant::now();
             let line = serde_json::json!({
                 "kind": "train",

@@ -338,8 +338,8 @@ async fn sample_loop(
                         .store(b.total_inserted, Ordering::Relaxed);
                     // The update thread drains the channel; block this task, not the runtime.
                     let tx = tx.clone();
-                    match tokio::task::spawn_blocking(move || tx.send(b)).await {
-                        Ok(Ok(())) => {}
+                    match tokio::task::spawn_blocking(move || tx.send(b).is_ok()).await {
+                        Ok(true) => {}
                         _ => return,
                     }
                 }
@@ -379,16 +379,17 @@ impl TrainThread {
             ),
             None => None,
         };
-        if let Some(p) = &shm {
-            if let Some(w) = self.policy_tx.borrow().clone() {
-                p.publish(
-                    w.version,
-                    w.learner_step,
-                    w.obs_dim,
-                    w.act_dim,
-                    &w.safetensors,
-                )?;
-            }
+        let current = self.policy_tx.borrow().clone();
+        if let Some(p) = &shm
+            && let Some(w) = current
+        {
+            p.publish(
+                w.version,
+                w.learner_step,
+                w.obs_dim,
+                w.act_dim,
+                &w.safetensors,
+            )?;
         }
         let metrics_path = self.out.join("learner-metrics.jsonl");
         let mut metrics = std::fs::OpenOptions::new()
@@ -408,11 +409,11 @@ impl TrainThread {
             if self.max_updates > 0 && updates >= self.max_updates {
                 break;
             }
-            if let Some(p) = &shm {
-                if last_conn.elapsed() >= Duration::from_millis(200) {
-                    last_conn = Instant::now();
-                    let _ = p.update_connections();
-                }
+            if let Some(p) = &shm
+                && last_conn.elapsed() >= Duration::from_millis(200)
+            {
+                last_conn = Instant::now();
+                let _ = p.update_connections();
             }
             let waited = Instant::now();
             let b = match self.batches.recv_timeout(Duration::from_millis(100)) {
@@ -488,10 +489,10 @@ impl TrainThread {
         let bytes = self.agent.policy_bytes()?;
         let version = self.shared.version.fetch_add(1, Ordering::Relaxed) + 1;
         let step = self.shared.updates.load(Ordering::Relaxed);
-        if let Some(p) = shm {
-            if let Err(e) = p.publish(version, step, self.obs_dim as u32, ACT_DIM, &bytes) {
-                warn!(error = %e, "publishing the policy over shared memory failed");
-            }
+        if let Some(p) = shm
+            && let Err(e) = p.publish(version, step, self.obs_dim as u32, ACT_DIM, &bytes)
+        {
+            warn!(error = %e, "publishing the policy over shared memory failed");
         }
         self.policy_tx.send_replace(Some(Arc::new(PolicyWeights {
             version,
@@ -587,12 +588,12 @@ impl Policy for PolicyService {
             let mut sent = req.after_version;
             loop {
                 let w = rx.borrow_and_update().clone();
-                if let Some(w) = w {
-                    if w.version > sent {
-                        sent = w.version;
-                        if tx.send(Ok((*w).clone())).await.is_err() {
-                            return;
-                        }
+                if let Some(w) = w
+                    && w.version > sent
+                {
+                    sent = w.version;
+                    if tx.send(Ok((*w).clone())).await.is_err() {
+                        return;
                     }
                 }
                 if rx.changed().await.is_err() {

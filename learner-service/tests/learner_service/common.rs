@@ -116,10 +116,10 @@ impl Drop for Proc {
 pub fn wait_addr(path: &Path, proc: &mut Proc) -> String {
     let t = Instant::now();
     loop {
-        if let Ok(s) = std::fs::read_to_string(path) {
-            if !s.trim().is_empty() {
-                return s.trim().to_owned();
-            }
+        if let Ok(s) = std::fs::read_to_string(path)
+            && !s.trim().is_empty()
+        {
+            return s.trim().to_owned();
         }
         assert!(proc.alive(), "{} died before it was ready", proc.name);
         assert!(

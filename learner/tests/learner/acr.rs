@@ -225,7 +225,8 @@ fn smoothing_predictive_obstacle_and_boundary_terms_reach_the_actor() {
         v.iter().any(|&v| f64::from(v) > cfg.boundary_speed),
         "precondition: some v above boundary_speed, got {v:?}"
     );
-    let pick: [(&str, fn(&AcrTerms) -> &Tensor); 4] = [
+    type Pick = fn(&AcrTerms) -> &Tensor;
+    let pick: [(&str, Pick); 4] = [
         ("smooth", |t| &t.smooth),
         ("obstacle (predictive)", |t| &t.obstacle),
         ("boundary", |t| &t.boundary),
@@ -276,7 +277,7 @@ fn literal_obstacle_term_gives_the_actor_no_gradient() {
     // The total with the literal term has the same gradient as the total without it ...
     let without = AcrConfig {
         obstacle_coef: 0.0,
-        ..lit.clone()
+        ..lit
     };
     let g_lit = actor_grad(
         &actor,
