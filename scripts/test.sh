@@ -6,4 +6,7 @@ cd "$root"
 ./scripts/setup.sh
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
+# The multi-process tests start the workspace's binaries (replay-server, learner, actor-worker);
+# `cargo test` builds only the binaries of packages with integration tests, so build them all first.
+cargo build --workspace --bins --locked
 cargo test --workspace --locked
