@@ -185,7 +185,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         .with_context(|| format!("binding the monitoring address {}", args.monitor_listen))?;
     let monitor_addr = listener.local_addr()?;
     if let Some(f) = &args.addr_file {
-        write_addr_file(f, &monitor_addr.to_string())?;
+        acrnav_learner::agent::write_atomic(f, monitor_addr.to_string().as_bytes())?;
     }
     info!(%actor_id, ?transport, %monitor_addr, envs = cfg.distributed.envs_per_actor, "actor-worker starting");
     let (health_reporter, health) = tonic_health::server::health_reporter();
@@ -320,13 +320,6 @@ pub fn is_local(addr: &str) -> bool {
     let host = rest.rsplit_once(':').map_or(rest, |(h, _)| h);
     let host = host.trim_start_matches('[').trim_end_matches(']');
     matches!(host, "localhost" | "127.0.0.1" | "::1" | "0.0.0.0") || host.starts_with("127.")
-}
-
-/// Writes `text` to `path` through a temporary file and a rename (readers never see half).
-pub fn write_addr_file(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
 }
 
 async fn wait_flag(flag: Arc<AtomicBool>) {

@@ -20,11 +20,12 @@
 use std::collections::HashMap;
 use std::future::Future;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use acrnav_learner::agent::write_atomic;
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, TensorBatch, UpdateStats};
 use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
@@ -181,10 +182,7 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
         .with_context(|| format!("binding {}", args.listen))?;
     let addr = listener.local_addr()?;
     if let Some(f) = &args.addr_file {
-        let tmp = f.with_extension("tmp");
-        std::fs::write(&tmp, addr.to_string())
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, f).with_context(|| format!("writing {}", f.display()))?;
+        write_atomic(f, addr.to_string().as_bytes())?;
     }
     info!(%addr, algo = cfg.algo.name(), "learner serving");
     let stop = Arc::new(AtomicBool::new(false));
@@ -549,12 +547,6 @@ impl TrainThread {
         debug!(updates = state.updates, "checkpoint written");
         Ok(())
     }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
 }
 
 #[derive(Debug)]
