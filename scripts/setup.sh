@@ -2,6 +2,7 @@
 # Idempotent setup for acrnav: everything a fresh machine needs beyond the Rust toolchain.
 #   - libtorch 2.13.0 (CPU) from the PyPI wheel, laid out as a LIBTORCH folder for tch 0.26
 #   - protoc (Debian protobuf-compiler), for the gRPC crates
+#   - iproute2 (Debian), for the two-network-namespace test (as root)
 # A second run checks and skips what is already there. Paths are relative to the repo root.
 set -euo pipefail
 
@@ -54,6 +55,18 @@ else
   apt-get install -y -qq protobuf-compiler >/dev/null 2>&1 \
     || { apt-get update -qq >/dev/null && apt-get install -y -qq protobuf-compiler >/dev/null; }
   log "protoc installed: $(protoc --version)"
+fi
+
+# --- iproute2 (ip netns, veth) for the two-host test ----------------------------
+if command -v ip >/dev/null 2>&1; then
+  log "ip present"
+elif [ "$(id -u)" = 0 ]; then
+  log "installing iproute2 (Debian), for the two-network-namespace test"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get install -y -qq iproute2 >/dev/null 2>&1 \
+    || { apt-get update -qq >/dev/null && apt-get install -y -qq iproute2 >/dev/null; }
+else
+  log "ip not found and not root: the two-host test will fail (install iproute2)"
 fi
 
 log "done"

@@ -10,3 +10,5 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 # `cargo test` builds only the binaries of packages with integration tests, so build them all first.
 cargo build --workspace --bins --locked
 cargo test --workspace --locked
+# deploy/: render every kustomize overlay offline and validate it against the Kubernetes schemas.
+./scripts/validate-deploy.sh

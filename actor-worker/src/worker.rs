@@ -3,6 +3,9 @@
 //! Threads: the collection loop runs on its own OS thread (the simulator and tch are
 //! synchronous, and the iceoryx2 ports live there); the tokio runtime carries the gRPC insert
 //! stream, the policy watch stream, the reports to the learner and the monitoring server.
+//!
+//! Clients use `acrnav-ops`: TLS (`--tls-ca`) and the shared token, connect timeouts, backoff
+//! and HTTP/2 keep-alive; a refused token is logged as an error and retried every 5 s.
 
 use std::collections::VecDeque;
 use std::future::Future;
@@ -28,7 +31,6 @@ use acrnav_sim::{EnvConfig, Outcome, Scenario};
 use anyhow::Context as _;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::transport::{Channel, Endpoint, Server};
 use tracing::{debug, info, warn};
 
 use crate::collector::{ACT_DIM, Collector, PendingBatch};
@@ -43,8 +45,10 @@ pub struct WorkerArgs {
     /// The run's training config (TOML: scenario, `[env]`, `[agent]`, `[train]`, `[distributed]`).
     #[arg(long)]
     pub config: PathBuf,
-    /// This actor's index in the run (0-based; names its iceoryx2 node and seeds its environments).
-    #[arg(long, default_value_t = 0)]
+    /// This actor's index in the run (0-based; names its iceoryx2 node and seeds its
+    /// environments), or `auto`: derived from the host name (for the replicas of a Kubernetes
+    /// Deployment, which have no ordinal).
+    #[arg(long, default_value = "0", value_parser = parse_actor_index)]
     pub actor_index: u32,
     /// The replay-server's gRPC address.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
@@ -73,6 +77,40 @@ pub struct WorkerArgs {
     /// Shared-memory limits: the number of actors the services are sized for (default: `distributed.actors`).
     #[arg(long)]
     pub max_actors: Option<usize>,
+    /// TLS, token, metrics and probe listeners.
+    #[command(flatten)]
+    pub ops: acrnav_ops::OpsArgs,
+}
+
+/// `--actor-index`: a number, or `auto` = a stable hash (FNV-1a) of the host name into
+/// `0..2^20`, so each pod of a Deployment gets its own seed and id.
+pub fn parse_actor_index(s: &str) -> Result<u32, String> {
+    if s != "auto" {
+        return s
+            .parse()
+            .map_err(|_| format!("`{s}` is neither an index (0, 1, ...) nor `auto`"));
+    }
+    let host = std::env::var("HOSTNAME")
+        .ok()
+        .filter(|h| !h.is_empty())
+        .or_else(|| {
+            std::fs::read_to_string("/etc/hostname")
+                .ok()
+                .map(|h| h.trim().to_owned())
+        })
+        .filter(|h| !h.is_empty())
+        .ok_or("`auto` needs a host name (HOSTNAME or /etc/hostname)")?;
+    Ok(host_index(&host))
+}
+
+/// FNV-1a of `host`, folded into `0..2^20`.
+pub fn host_index(host: &str) -> u32 {
+    let mut h: u32 = 0x811c_9dc5;
+    for b in host.bytes() {
+        h ^= u32::from(b);
+        h = h.wrapping_mul(0x0100_0193);
+    }
+    h & 0xF_FFFF
 }
 
 /// Counters of one actor, shared between its threads and its monitoring server.
@@ -102,6 +140,8 @@ pub struct WorkerStats {
     pub reconnects: AtomicU64,
     /// Times the pacing made the actor wait for the learner.
     pub paced_waits: AtomicU64,
+    /// Actors active in the run as the learner counts them (0 = not heard yet).
+    pub active_actors: AtomicU64,
     /// Episodes ended at the goal.
     pub success: AtomicU64,
     /// Episodes ended in a collision.
@@ -180,6 +220,10 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
     let slot = Arc::new(PolicySlot::default());
     let started = Instant::now();
 
+    let mut ops = acrnav_ops::Ops::bind(&args.ops)
+        .await
+        .context("TLS, token and side listeners")?;
+    let security = Arc::new(ops.security.clone());
     let listener = tokio::net::TcpListener::bind(args.monitor_listen)
         .await
         .with_context(|| format!("binding the monitoring address {}", args.monitor_listen))?;
@@ -199,6 +243,8 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         transport: format!("{transport:?}").to_lowercase(),
         algo: cfg.algo.name().to_owned(),
     };
+    let side_stop = tokio_util::sync::CancellationToken::new();
+    let side = ops.spawn_side_servers(monitor.clone(), health.clone(), &side_stop);
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -206,7 +252,8 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         .context("building the reflection service")?;
     let server_stop = stop.clone();
     let server = tokio::spawn(
-        Server::builder()
+        ops.security
+            .server(monitor_addr)?
             .add_service(health)
             .add_service(reflection)
             .add_service(MonitorServer::new(monitor))
@@ -220,12 +267,14 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
     let (batch_tx, grpc_tasks) = if transport == Transport::Grpc {
         let (tx, rx) = mpsc::channel::<TransitionBatch>(4);
         let insert = tokio::spawn(grpc_insert_loop(
+            security.clone(),
             args.replay.clone(),
             rx,
             stats.clone(),
             stop.clone(),
         ));
         let watch = tokio::spawn(grpc_watch_loop(
+            security.clone(),
             args.learner.clone(),
             actor_id.clone(),
             slot.clone(),
@@ -237,6 +286,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         (None, Vec::new())
     };
     let report = tokio::spawn(report_loop(
+        security.clone(),
         args.learner.clone(),
         actor_id.clone(),
         stats.clone(),
@@ -301,6 +351,10 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
     report.abort();
     // Graceful, but bounded: a client that keeps its connection open must not hold us up.
     let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    side_stop.cancel();
+    for t in side {
+        let _ = t.await;
+    }
     let report = cleanup_stale(&args.run);
     debug!(?report, "iceoryx2 cleanup");
     info!(
@@ -328,36 +382,29 @@ async fn wait_flag(flag: Arc<AtomicBool>) {
     }
 }
 
-/// Connects to `addr`, retrying with exponential backoff (0.1 s doubling to 5 s) until it
-/// succeeds or `stop` is set.
-pub async fn connect_with_backoff(addr: &str, stop: &AtomicBool) -> Option<Channel> {
-    let endpoint = match Endpoint::from_shared(addr.to_owned()) {
-        // Wide HTTP/2 windows: with the default 64 KiB, batch inserts run ~4x slower.
-        Ok(e) => e
-            .connect_timeout(Duration::from_secs(2))
-            .tcp_nodelay(true)
-            .initial_stream_window_size(8 << 20)
-            .initial_connection_window_size(32 << 20),
+/// Connects to `addr` (TLS and token from `security`), retrying with exponential backoff
+/// (0.1 s doubling to 5 s; each attempt bounded by a connect timeout) until it succeeds or
+/// `stop` is set.
+pub async fn connect_with_backoff(
+    security: &acrnav_ops::Security,
+    addr: &str,
+    stop: &AtomicBool,
+) -> Option<acrnav_ops::AuthChannel> {
+    let endpoint = match security.endpoint(addr) {
+        Ok(e) => e,
         Err(e) => {
-            warn!(%addr, error = %e, "not a valid address");
+            warn!(%addr, error = %e, "cannot connect");
             return None;
         }
     };
-    let mut wait = Duration::from_millis(100);
-    loop {
-        if stop.load(Ordering::SeqCst) {
-            return None;
-        }
-        match endpoint.connect().await {
-            Ok(c) => return Some(c),
-            Err(e) => debug!(%addr, error = %e, "connect failed; retrying"),
-        }
-        tokio::time::sleep(wait).await;
-        wait = (wait * 2).min(Duration::from_secs(5));
-    }
+    acrnav_ops::client::connect_with_backoff(&endpoint, None, || stop.load(Ordering::SeqCst))
+        .await
+        .ok()
+        .map(|c| security.channel(c))
 }
 
 async fn grpc_insert_loop(
+    security: Arc<acrnav_ops::Security>,
     addr: String,
     mut rx: mpsc::Receiver<TransitionBatch>,
     stats: Arc<WorkerStats>,
@@ -365,7 +412,7 @@ async fn grpc_insert_loop(
 ) {
     let mut first = true;
     'connect: loop {
-        let Some(channel) = connect_with_backoff(&addr, &stop).await else {
+        let Some(channel) = connect_with_backoff(&security, &addr, &stop).await else {
             // Stopping: whatever is queued is lost.
             while let Ok(b) = rx.try_recv() {
                 stats
@@ -392,9 +439,15 @@ async fn grpc_insert_loop(
         let mut acks = match client.insert(ReceiverStream::new(stream_rx)).await {
             Ok(r) => r.into_inner(),
             Err(status) => {
-                warn!(%addr, %status, "insert stream refused; reconnecting");
                 drop_in_flight(&stats, &mut in_flight);
-                tokio::time::sleep(Duration::from_millis(200)).await;
+                if status.code() == tonic::Code::Unauthenticated {
+                    // A wrong token does not fix itself quickly: say so loudly, retry slowly.
+                    tracing::error!(%addr, %status, "the replay-server refused our token; retrying in 5 s");
+                    tokio::time::sleep(Duration::from_secs(5)).await;
+                } else {
+                    warn!(%addr, %status, "insert stream refused; reconnecting");
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                }
                 continue 'connect;
             }
         };
@@ -451,6 +504,7 @@ fn drop_in_flight(stats: &WorkerStats, in_flight: &mut VecDeque<(u64, u32)>) {
 }
 
 async fn grpc_watch_loop(
+    security: Arc<acrnav_ops::Security>,
     addr: String,
     actor_id: String,
     slot: Arc<PolicySlot>,
@@ -459,7 +513,7 @@ async fn grpc_watch_loop(
 ) {
     let mut first = true;
     loop {
-        let Some(channel) = connect_with_backoff(&addr, &stop).await else {
+        let Some(channel) = connect_with_backoff(&security, &addr, &stop).await else {
             return;
         };
         if !first {
@@ -478,8 +532,13 @@ async fn grpc_watch_loop(
         {
             Ok(s) => s.into_inner(),
             Err(status) => {
-                debug!(%addr, %status, "policy watch refused; retrying");
-                tokio::time::sleep(Duration::from_millis(500)).await;
+                if status.code() == tonic::Code::Unauthenticated {
+                    tracing::error!(%addr, %status, "the learner refused our token; retrying in 5 s");
+                    tokio::time::sleep(Duration::from_secs(5)).await;
+                } else {
+                    debug!(%addr, %status, "policy watch refused; retrying");
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                }
                 continue;
             }
         };
@@ -499,12 +558,13 @@ async fn grpc_watch_loop(
 }
 
 async fn report_loop(
+    security: Arc<acrnav_ops::Security>,
     addr: String,
     actor_id: String,
     stats: Arc<WorkerStats>,
     stop: Arc<AtomicBool>,
 ) {
-    let Some(channel) = connect_with_backoff(&addr, &stop).await else {
+    let Some(channel) = connect_with_backoff(&security, &addr, &stop).await else {
         return;
     };
     let mut client = PolicyClient::new(channel);
@@ -518,8 +578,11 @@ async fn report_loop(
         };
         let mut req = tonic::Request::new(r);
         req.set_timeout(Duration::from_secs(2));
-        if let Err(status) = client.report(req).await {
-            debug!(%status, "report to the learner failed");
+        match client.report(req).await {
+            Ok(ack) => stats
+                .active_actors
+                .store(u64::from(ack.into_inner().active_actors), Ordering::Relaxed),
+            Err(status) => debug!(%status, "report to the learner failed"),
         }
     }
 }
@@ -534,13 +597,15 @@ struct Pace {
 }
 
 impl Pace {
-    /// Environment steps this actor may have taken once the learner has done `learner_step` updates.
-    fn allowed(&self, learner_step: u64) -> u64 {
+    /// Environment steps this actor may have taken once the learner has done `learner_step`
+    /// updates, with `active` actors sharing the budget (0 = unknown: `distributed.actors`).
+    fn allowed(&self, learner_step: u64, active: u64) -> u64 {
         if self.updates_per_step <= 0.0 {
             return u64::MAX;
         }
-        let paid = (learner_step as f64 / (self.updates_per_step * self.actors as f64)) as u64;
-        self.warmup / self.actors + paid + self.max_ahead
+        let actors = if active > 0 { active } else { self.actors };
+        let paid = (learner_step as f64 / (self.updates_per_step * actors as f64)) as u64;
+        self.warmup / actors + paid + self.max_ahead
     }
 }
 
@@ -654,7 +719,8 @@ fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
         }
         // Pacing.
         let learner_step = a.stats.learner_step.load(Ordering::Relaxed);
-        if collector.env_steps >= a.pace.allowed(learner_step) {
+        let active = a.stats.active_actors.load(Ordering::Relaxed);
+        if collector.env_steps >= a.pace.allowed(learner_step, active) {
             a.stats.paced_waits.fetch_add(1, Ordering::Relaxed);
             std::thread::sleep(Duration::from_millis(2));
             continue;
@@ -774,7 +840,7 @@ fn send(sink: &mut Sink, b: &mut PendingBatch, a: &LoopArgs, seq: &mut u64) -> a
     Ok(())
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct MonitorService {
     stats: Arc<WorkerStats>,
     started: Instant,
@@ -811,6 +877,7 @@ impl Monitor for MonitorService {
         let gauges = [
             ("policy_version", get(&s.policy_version)),
             ("learner_step", get(&s.learner_step)),
+            ("active_actors", get(&s.active_actors)),
             ("success_rate_recent", s.recent_success()),
             ("env_steps_per_s", get(&s.env_steps) / up.max(1e-9)),
         ];
@@ -855,13 +922,15 @@ mod tests {
             actors: 2,
             max_ahead: 100,
         };
-        assert_eq!(p.allowed(0), 5_100);
+        assert_eq!(p.allowed(0, 0), 5_100);
         // 1000 updates pay for 2000 env steps, 1000 per actor.
-        assert_eq!(p.allowed(1_000), 6_100);
+        assert_eq!(p.allowed(1_000, 0), 6_100);
+        // Four actors reported active (a Deployment scaled up): the budget is re-divided.
+        assert_eq!(p.allowed(1_000, 4), 2_500 + 500 + 100);
         let off = Pace {
             updates_per_step: 0.0,
             ..p
         };
-        assert_eq!(off.allowed(0), u64::MAX);
+        assert_eq!(off.allowed(0, 0), u64::MAX);
     }
 }

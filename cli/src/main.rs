@@ -8,12 +8,16 @@
 //! - `train.rs`: training runs with progress, Ctrl-C and learning curves.
 //! - `eval.rs`: evaluation on the test environments and the paper's tables.
 //! - `run.rs`: the distributed run (launches and supervises replay-server, learner, actor-workers).
+//! - `status.rs`: `acrnav status` (live view of a running run) and `acrnav certs` (TLS files).
+//! - `load_bench.rs`: `acrnav bench-load` (replay-server under concurrent gRPC inserts and the learner).
 
 mod bench;
 mod episodes;
 mod eval;
+mod load_bench;
 mod render;
 mod run;
+mod status;
 mod train;
 
 use std::path::PathBuf;
@@ -85,11 +89,18 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Benchmarks learner updates/s (optionally against PyTorch results) and writes a Markdown report.
     BenchLearner(bench::LearnerBenchArgs),
+    /// Benchmarks the replay-server under N concurrent gRPC inserters and the learner sampling:
+    /// throughput, insert latency, resident memory over time -> `results/load-bench.md`.
+    BenchLoad(load_bench::LoadBenchArgs),
     /// Trains a policy (ACR-TD3, TD3, DDPG or SAC) in one process.
     Train(train::TrainArgs),
     /// The distributed training run on this machine: replay-server, learner and N actor-workers as
     /// separate processes (iceoryx2 by default), one progress display, one run directory, then eval.
     Run(run::RunArgs),
+    /// Live terminal view of a running distributed run (replay, learner, actors); `--once` for scripts.
+    Status(status::StatusArgs),
+    /// Writes a private CA and a server certificate for `--tls-*` (or a Kubernetes TLS Secret).
+    Certs(status::CertsArgs),
     /// Evaluates a policy file on the test environments (100 episodes x 3 repeats by default).
     Eval(eval::EvalArgs),
     /// Builds paper Tables 2 and 3 from several `eval` outputs.
@@ -163,8 +174,11 @@ fn main() -> Result<()> {
         }
         Command::Bench(args) => bench::run(&args),
         Command::BenchLearner(args) => bench::run_learner(&args),
+        Command::BenchLoad(args) => load_bench::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Status(args) => status::run(&args),
+        Command::Certs(args) => status::certs(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Report(args) => eval::report(&args),
         Command::Curves { run } => train::plot_curves(

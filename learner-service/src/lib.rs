@@ -9,9 +9,18 @@
 //! the sampling stream, the gRPC servers and the watch streams.
 //!
 //! Resume: `<out>/learner/` holds `agent.safetensors`, `agent.json` and `learner.json` (policy
-//! version, updates). A restarted learner loads them, republishes its policy under the same
-//! version, and continues; what is lost is the updates since the last checkpoint
-//! (`--checkpoint-every-s`, and always at a clean stop).
+//! version, updates), written as one set (`learner.new/`, then two renames; a kill in between
+//! leaves `learner.old/`, which is used). A restarted learner loads them, republishes its policy
+//! under the same version, reports what it resumed (`resumed_*` gauges) and continues; what is
+//! lost is the updates since the last checkpoint (`--checkpoint-every-s`, and always at a clean
+//! stop). A failed periodic checkpoint (disk full) is logged and counted
+//! (`checkpoint_failures_total`); training goes on and the previous checkpoint stays. An
+//! unreadable checkpoint stops the start with the file named, instead of starting over on it.
+//!
+//! Operations (`acrnav-ops`): TLS and the shared token on the server and on the replay client,
+//! Prometheus metrics (`--metrics-listen`), plaintext health for probes (`--health-listen`);
+//! the sampling stream reconnects with backoff, and HTTP/2 keep-alive notices a dead
+//! replay-server.
 //!
 //! # Layout
 //! - [`LearnerArgs`]: the flags; [`run`]: the process.
@@ -40,12 +49,14 @@ use anyhow::Context as _;
 use serde::{Deserialize, Serialize};
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::transport::{Endpoint, Server};
 use tonic::{Request, Response, Status};
 use tracing::{debug, info, warn};
 
 /// Action dimension (v, omega).
 const ACT_DIM: u32 = 2;
+/// An actor that reported within this is active: the count is what actors pace by, so a
+/// Deployment scaled up or down re-divides the learner's budget within seconds.
+const ACTIVE_ACTOR_WINDOW: Duration = Duration::from_secs(10);
 
 /// The learner's flags.
 #[derive(Debug, Clone, clap::Parser)]
@@ -84,6 +95,9 @@ pub struct LearnerArgs {
     /// Shared-memory limits: the number of actors the services are sized for (default: `distributed.actors`).
     #[arg(long)]
     pub max_actors: Option<usize>,
+    /// TLS, token, metrics and probe listeners.
+    #[command(flatten)]
+    pub ops: acrnav_ops::OpsArgs,
 }
 
 /// What `learner.json` holds next to the agent checkpoint.
@@ -105,6 +119,15 @@ struct ActorSeen {
     seen: Instant,
 }
 
+/// What a restarted learner found in its checkpoint (reported in monitoring).
+#[derive(Debug, Clone, Copy)]
+struct Resumed {
+    updates: u64,
+    policy_version: u64,
+    actor_opt_steps: i64,
+    critic_opt_steps: i64,
+}
+
 #[derive(Debug, Default, Clone, Copy)]
 struct Losses {
     critic: f64,
@@ -123,6 +146,8 @@ struct Shared {
     batches: AtomicU64,
     version: AtomicU64,
     checkpoints: AtomicU64,
+    checkpoint_failures: AtomicU64,
+    resumed: Mutex<Option<Resumed>>,
     sample_errors: AtomicU64,
     bad_batches: AtomicU64,
     replay_inserted: AtomicU64,
@@ -141,25 +166,31 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the run directory {}", args.out.display()))?;
     let ck_dir = args.out.join("learner");
-    let (agent, state) = if ck_dir.join("agent.json").exists() {
-        let agent = Agent::load(&ck_dir).context("loading the learner checkpoint")?;
-        let state: LearnerState = serde_json::from_str(
-            &std::fs::read_to_string(ck_dir.join("learner.json"))
-                .with_context(|| format!("reading {}", ck_dir.join("learner.json").display()))?,
-        )
-        .context("parsing learner.json")?;
-        info!(
-            updates = state.updates,
-            version = state.policy_version,
-            "resumed from the checkpoint"
-        );
-        (agent, state)
-    } else {
-        let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)?;
-        (agent, LearnerState::default())
+    let (agent, state) = match load_checkpoint(&ck_dir)? {
+        Some((agent, state)) => {
+            info!(
+                updates = state.updates,
+                version = state.policy_version,
+                "resumed from the checkpoint"
+            );
+            (agent, state)
+        }
+        None => {
+            let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)?;
+            (agent, LearnerState::default())
+        }
     };
     let obs_dim = cfg.layout().obs_dim() as u32;
     let shared = Arc::new(Shared::default());
+    if state.updates > 0 || state.policy_version > 0 {
+        let (actor_opt_steps, critic_opt_steps) = agent.optimizer_steps();
+        *shared.resumed.lock().expect("resumed") = Some(Resumed {
+            updates: state.updates,
+            policy_version: state.policy_version,
+            actor_opt_steps,
+            critic_opt_steps,
+        });
+    }
     shared.updates.store(state.updates, Ordering::Relaxed);
     shared.batches.store(state.batches, Ordering::Relaxed);
     shared
@@ -177,6 +208,10 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
         })));
     }
 
+    let mut ops = acrnav_ops::Ops::bind(&args.ops)
+        .await
+        .context("TLS, token and side listeners")?;
+    let security = Arc::new(ops.security.clone());
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("binding {}", args.listen))?;
@@ -207,9 +242,14 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
         started: Instant::now(),
         algo: cfg.algo.name().to_owned(),
     };
+    let side_stop = tokio_util::sync::CancellationToken::new();
+    let side = ops.spawn_side_servers(monitor.clone(), health.clone(), &side_stop);
     let server_stop = stop.clone();
     let server = tokio::spawn(
-        Server::builder()
+        ops.security
+            .server(addr)?
+            .http2_keepalive_interval(Some(acrnav_ops::client::KEEPALIVE_INTERVAL))
+            .http2_keepalive_timeout(Some(acrnav_ops::client::KEEPALIVE_TIMEOUT))
             .add_service(health)
             .add_service(reflection)
             .add_service(
@@ -226,6 +266,7 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     let prefetch = cfg.distributed.prefetch as usize;
     let (batch_tx, batch_rx) = std::sync::mpsc::sync_channel::<SampledBatch>(prefetch);
     let sampler = tokio::spawn(sample_loop(
+        security,
         args.replay.clone(),
         cfg.agent.batch_size as u32,
         cfg.distributed.prefetch,
@@ -267,6 +308,10 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     sampler.abort();
     // Graceful, but bounded: a client that keeps its connection open must not hold us up.
     let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    side_stop.cancel();
+    for t in side {
+        let _ = t.await;
+    }
     info!(
         updates = shared.updates.load(Ordering::Relaxed),
         version = shared.version.load(Ordering::Relaxed),
@@ -282,6 +327,7 @@ async fn wait_flag(flag: Arc<AtomicBool>) {
 }
 
 async fn sample_loop(
+    security: Arc<acrnav_ops::Security>,
     addr: String,
     batch_size: u32,
     prefetch: u32,
@@ -289,27 +335,25 @@ async fn sample_loop(
     shared: Arc<Shared>,
     stop: Arc<AtomicBool>,
 ) {
-    let Ok(endpoint) = Endpoint::from_shared(addr.clone()) else {
-        warn!(%addr, "not a valid replay-server address");
-        return;
+    let endpoint = match security.endpoint(&addr) {
+        Ok(e) => e,
+        Err(e) => {
+            warn!(%addr, error = %e, "cannot connect to the replay-server");
+            return;
+        }
     };
-    let endpoint = endpoint
-        .connect_timeout(Duration::from_secs(2))
-        .tcp_nodelay(true)
-        .initial_stream_window_size(8 << 20)
-        .initial_connection_window_size(32 << 20);
-    let mut wait = Duration::from_millis(100);
     while !stop.load(Ordering::SeqCst) {
-        let channel = match endpoint.connect().await {
-            Ok(c) => c,
+        let channel = match acrnav_ops::client::connect_with_backoff(&endpoint, None, || {
+            stop.load(Ordering::SeqCst)
+        })
+        .await
+        {
+            Ok(c) => security.channel(c),
             Err(e) => {
-                debug!(%addr, error = %e, "replay-server not reachable; retrying");
-                tokio::time::sleep(wait).await;
-                wait = (wait * 2).min(Duration::from_secs(5));
-                continue;
+                debug!(%addr, error = %e, "stopped connecting to the replay-server");
+                return;
             }
         };
-        wait = Duration::from_millis(100);
         let mut client =
             ReplayClient::new(channel).max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
         let mut stream = match client
@@ -323,8 +367,13 @@ async fn sample_loop(
             Ok(s) => s.into_inner(),
             Err(status) => {
                 shared.sample_errors.fetch_add(1, Ordering::Relaxed);
-                debug!(%status, "sample stream refused; retrying");
-                tokio::time::sleep(Duration::from_millis(500)).await;
+                if status.code() == tonic::Code::Unauthenticated {
+                    tracing::error!(%status, "the replay-server refused our token; retrying in 5 s");
+                    tokio::time::sleep(Duration::from_secs(5)).await;
+                } else {
+                    debug!(%status, "sample stream refused; retrying");
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                }
                 continue;
             }
         };
@@ -461,7 +510,16 @@ impl TrainThread {
             }
             if !self.checkpoint_every.is_zero() && last_ck.elapsed() >= self.checkpoint_every {
                 last_ck = Instant::now();
-                self.checkpoint()?;
+                // Training goes on; the previous checkpoint stays in place.
+                if let Err(e) = self.checkpoint() {
+                    self.shared
+                        .checkpoint_failures
+                        .fetch_add(1, Ordering::Relaxed);
+                    warn!(
+                        error = format!("{e:#}"),
+                        "checkpoint failed; the previous one is kept"
+                    );
+                }
             }
         }
         if self.shared.updates.load(Ordering::Relaxed) > 0 {
@@ -527,19 +585,52 @@ impl TrainThread {
         Ok(())
     }
 
+    /// Writes the checkpoint as one set: agent and `learner.json` into `learner.new/`, then
+    /// `learner/` → `learner.old/`, `learner.new/` → `learner/`, `learner.old/` removed. A kill
+    /// at any point leaves a complete `learner/` or `learner.old/` ([`load_checkpoint`]); a
+    /// failure (disk full) leaves the previous checkpoint as it was.
     fn checkpoint(&self) -> anyhow::Result<()> {
-        self.agent
-            .save(&self.ck_dir)
-            .context("saving the learner checkpoint")?;
-        let state = LearnerState {
-            policy_version: self.shared.version.load(Ordering::Relaxed),
-            updates: self.shared.updates.load(Ordering::Relaxed),
-            batches: self.shared.batches.load(Ordering::Relaxed),
+        let new = sibling(&self.ck_dir, "new");
+        let old = sibling(&self.ck_dir, "old");
+        if new.exists() {
+            std::fs::remove_dir_all(&new)
+                .with_context(|| format!("removing the stale {}", new.display()))?;
+        }
+        let written = (|| -> anyhow::Result<LearnerState> {
+            self.agent
+                .save(&new)
+                .with_context(|| format!("saving the learner checkpoint to {}", new.display()))?;
+            let state = LearnerState {
+                policy_version: self.shared.version.load(Ordering::Relaxed),
+                updates: self.shared.updates.load(Ordering::Relaxed),
+                batches: self.shared.batches.load(Ordering::Relaxed),
+            };
+            write_atomic(
+                &new.join("learner.json"),
+                serde_json::to_string_pretty(&state)?.as_bytes(),
+            )?;
+            Ok(state)
+        })();
+        let state = match written {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&new);
+                return Err(e);
+            }
         };
-        write_atomic(
-            &self.ck_dir.join("learner.json"),
-            serde_json::to_string_pretty(&state)?.as_bytes(),
-        )?;
+        if self.ck_dir.exists() {
+            if old.exists() {
+                std::fs::remove_dir_all(&old)
+                    .with_context(|| format!("removing {}", old.display()))?;
+            }
+            std::fs::rename(&self.ck_dir, &old)
+                .with_context(|| format!("moving {} aside", self.ck_dir.display()))?;
+        }
+        std::fs::rename(&new, &self.ck_dir)
+            .with_context(|| format!("moving {} into place", new.display()))?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).with_context(|| format!("removing {}", old.display()))?;
+        }
         self.agent
             .export_policy(&self.out.join("policy.safetensors"))
             .context("exporting the policy")?;
@@ -547,6 +638,43 @@ impl TrainThread {
         debug!(updates = state.updates, "checkpoint written");
         Ok(())
     }
+}
+
+/// `<dir>.<suffix>` next to `dir`.
+fn sibling(dir: &std::path::Path, suffix: &str) -> PathBuf {
+    let mut name = dir.file_name().unwrap_or_default().to_os_string();
+    name.push(".");
+    name.push(suffix);
+    dir.with_file_name(name)
+}
+
+/// The newest complete checkpoint: `ck_dir`, else `<ck_dir>.old` (a kill between the two
+/// renames of [`TrainThread::checkpoint`]); `None` when neither exists. A checkpoint that
+/// exists but cannot be read is an error naming the file: the learner does not start over
+/// from scratch on top of it.
+fn load_checkpoint(ck_dir: &std::path::Path) -> anyhow::Result<Option<(Agent, LearnerState)>> {
+    let old = sibling(ck_dir, "old");
+    let dir = if ck_dir.join("learner.json").exists() {
+        ck_dir.to_owned()
+    } else if old.join("learner.json").exists() {
+        warn!(dir = %old.display(), "using the previous checkpoint (the newest was not complete)");
+        old
+    } else if ck_dir.join("agent.json").exists() {
+        anyhow::bail!(
+            "the learner checkpoint {} has agent.json but no learner.json: it is incomplete (move it away to start over)",
+            ck_dir.display()
+        );
+    } else {
+        return Ok(None);
+    };
+    let agent = Agent::load(&dir)
+        .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
+    let path = dir.join("learner.json");
+    let state: LearnerState = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", path.display()))?;
+    Ok(Some((agent, state)))
 }
 
 #[derive(Debug)]
@@ -606,22 +734,30 @@ impl Policy for PolicyService {
                 "actor_id must be 1 to 128 bytes long",
             ));
         }
-        self.shared.actors.lock().expect("actors").insert(
-            r.actor_id,
-            ActorSeen {
-                policy_version: r.policy_version,
-                env_steps: r.env_steps,
-                episodes: r.episodes,
-                seen: Instant::now(),
-            },
-        );
+        let active = {
+            let mut actors = self.shared.actors.lock().expect("actors");
+            actors.insert(
+                r.actor_id,
+                ActorSeen {
+                    policy_version: r.policy_version,
+                    env_steps: r.env_steps,
+                    episodes: r.episodes,
+                    seen: Instant::now(),
+                },
+            );
+            actors
+                .values()
+                .filter(|a| a.seen.elapsed() <= ACTIVE_ACTOR_WINDOW)
+                .count()
+        };
         Ok(Response::new(ActorReportAck {
             latest_version: self.shared.version.load(Ordering::Relaxed),
+            active_actors: u32::try_from(active).unwrap_or(u32::MAX),
         }))
     }
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct MonitorService {
     shared: Arc<Shared>,
     started: Instant,
@@ -663,6 +799,12 @@ impl Monitor for MonitorService {
         .into_iter()
         .map(|(k, v)| (k.to_owned(), v))
         .collect();
+        if let Some(r) = *s.resumed.lock().expect("resumed") {
+            gauges.insert("resumed_updates".into(), r.updates as f64);
+            gauges.insert("resumed_policy_version".into(), r.policy_version as f64);
+            gauges.insert("resumed_actor_opt_steps".into(), r.actor_opt_steps as f64);
+            gauges.insert("resumed_critic_opt_steps".into(), r.critic_opt_steps as f64);
+        }
         for (k, v) in [
             ("loss_actor", l.actor),
             ("loss_actor_q", l.actor_q),
@@ -680,6 +822,7 @@ impl Monitor for MonitorService {
             ("batches_total", get(&s.batches)),
             ("policy_versions_total", version as f64),
             ("checkpoints_total", get(&s.checkpoints)),
+            ("checkpoint_failures_total", get(&s.checkpoint_failures)),
             ("sample_errors_total", get(&s.sample_errors)),
             ("bad_batches_total", get(&s.bad_batches)),
         ]

@@ -1,6 +1,9 @@
 //! Integration tests of the learner service: the whole distributed system as real processes.
 mod learner_service {
     mod common;
+    mod faults;
     mod resume;
+    mod security;
     mod system;
+    mod two_hosts;
 }

@@ -468,6 +468,11 @@ impl Agent {
         }
     }
 
+    /// Adam steps taken by the actor's and the critics' optimisers (restored by [`Agent::load`]).
+    pub fn optimizer_steps(&self) -> (i64, i64) {
+        (self.actor_opt.steps(), self.critic_opt.steps())
+    }
+
     /// Writes `agent.safetensors` (every network, target and optimiser moment) and `agent.json`
     /// (hyperparameters, counters, generator position) into `dir`, each through a temporary file
     /// renamed into place.

@@ -127,7 +127,9 @@ pub enum Transport {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DistributedConfig {
-    /// Actor-worker processes.
+    /// Actor-worker processes (`acrnav run` starts this many). Pacing divides the learner's
+    /// budget by it until the learner reports how many actors are active (every second, in the
+    /// `Report` reply), then by that count: scaling a Kubernetes Deployment needs no config edit.
     pub actors: usize,
     /// Environments per actor-worker (`actors * envs_per_actor` replaces `train.num_envs`).
     pub envs_per_actor: usize,

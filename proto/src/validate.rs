@@ -4,11 +4,16 @@
 //! Checks run in this order, and the first failure is reported: declared dimensions equal the
 //! expected ones, `count > 0`, `count <= max_count`, every column holds `count × dim` values,
 //! every float is finite (and, for shared memory, every flag is 0 or 1), every episode summary
-//! has a known outcome and a finite return. Validation never panics, whatever the input.
+//! has a known outcome and a finite return, and (gRPC) `actor_id` is at most
+//! [`MAX_ACTOR_ID_BYTES`] long. Validation never panics, whatever the input.
 
 use acrnav_replay::TransitionsRef;
 
 use crate::v1;
+
+/// The longest `actor_id` a [`v1::TransitionBatch`] may carry, in bytes (the replay server keeps
+/// every actor id it accepts in its monitoring, so an unbounded one would be unbounded memory).
+pub const MAX_ACTOR_ID_BYTES: usize = 128;
 
 /// What is wrong with a batch of transitions; every variant names the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -74,6 +79,16 @@ pub enum ValidationError {
         /// The value.
         value: f32,
     },
+    /// A string longer than the receiver accepts.
+    #[error("field `{field}` is {got} bytes long, more than the maximum of {max}")]
+    TooLong {
+        /// `actor_id`.
+        field: &'static str,
+        /// Its length in bytes.
+        got: u64,
+        /// The limit.
+        max: u64,
+    },
     /// An episode summary with an outcome outside the `Outcome` enum.
     #[error("field `episodes.outcome` is {value} in episode {index}, not a known Outcome")]
     Outcome {
@@ -93,7 +108,8 @@ impl ValidationError {
             | Self::TooLarge { field, .. }
             | Self::Length { field, .. }
             | Self::NonFinite { field, .. }
-            | Self::Flag { field, .. } => field,
+            | Self::Flag { field, .. }
+            | Self::TooLong { field, .. } => field,
             Self::Outcome { .. } => "episodes.outcome",
         }
     }
@@ -201,7 +217,7 @@ pub fn episodes(episodes: &[v1::EpisodeSummary]) -> Result<(), ValidationError> 
 ///
 /// Checks, in order: `obs_dim`, `act_dim`, `count > 0`, `count <= max_count`, the lengths of
 /// `obs`, `actions`, `rewards`, `next_obs`, `terminated`, `truncated`, finiteness of the four
-/// float columns, then the `episodes`.
+/// float columns, the `episodes`, then the length of `actor_id` (at most [`MAX_ACTOR_ID_BYTES`]).
 pub fn transitions_ref(
     b: &v1::TransitionBatch,
     obs_dim: usize,
@@ -221,6 +237,13 @@ pub fn transitions_ref(
     finite("rewards", &b.rewards, 1)?;
     finite("next_obs", &b.next_obs, obs_dim)?;
     episodes(&b.episodes)?;
+    if b.actor_id.len() > MAX_ACTOR_ID_BYTES {
+        return Err(ValidationError::TooLong {
+            field: "actor_id",
+            got: b.actor_id.len() as u64,
+            max: MAX_ACTOR_ID_BYTES as u64,
+        });
+    }
     Ok(TransitionsRef {
         obs: &b.obs,
         actions: &b.actions,

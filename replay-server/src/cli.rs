@@ -14,6 +14,9 @@ pub struct Cli {
     /// TOML config file (every key optional; see `--print-config`).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// TLS, token, metrics and probe listeners.
+    #[command(flatten)]
+    pub ops: acrnav_ops::OpsArgs,
     /// Address to listen on (port 0 = any free port) [config: listen; default 127.0.0.1:50051].
     #[arg(long, value_name = "ADDR")]
     pub listen: Option<String>,

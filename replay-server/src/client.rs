@@ -10,99 +10,54 @@
 //! println!("{} transitions", info.size);
 //! # Ok(()) }
 //! ```
+//!
+//! With TLS and the token: [`secure_replay_client`] and an [`acrnav_ops::Security`].
 
 use std::time::Duration;
 
+use acrnav_ops::Security;
+use acrnav_ops::client::ConnectError;
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::replay_client::ReplayClient;
-use tokio::time::Instant;
-use tonic::transport::{Channel, Endpoint};
-use tracing::debug;
+use tonic::transport::Channel;
 
-/// First pause between connection attempts; doubled after each failure up to [`MAX_BACKOFF`].
-pub const FIRST_BACKOFF: Duration = Duration::from_millis(50);
-/// Longest pause between connection attempts.
-pub const MAX_BACKOFF: Duration = Duration::from_secs(2);
-
-/// HTTP/2 stream flow-control window of the server and of these clients (h2's default of
-/// 64 KiB would stall every batch of more than ~170 transitions on a window update).
-pub const STREAM_WINDOW_BYTES: u32 = 8 << 20;
-/// HTTP/2 connection flow-control window of the server and of these clients.
-pub const CONNECTION_WINDOW_BYTES: u32 = 32 << 20;
+pub use acrnav_ops::client::{
+    CONNECTION_WINDOW_BYTES, FIRST_BACKOFF, MAX_BACKOFF, STREAM_WINDOW_BYTES,
+};
+pub use acrnav_ops::{AuthChannel, OpsError};
 
 /// Why no connection was made.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
-    /// The address is not a valid URI.
-    #[error("invalid server address `{addr}`: {reason}")]
-    InvalidAddress {
-        /// The address given.
-        addr: String,
-        /// The parser's error.
-        reason: String,
-    },
+    /// The address or the TLS settings are unusable.
+    #[error(transparent)]
+    Settings(#[from] OpsError),
     /// Every attempt failed until the wait ran out.
-    #[error("cannot connect to {addr} after {attempts} attempts in {waited:?}: {last_error}")]
-    Unreachable {
-        /// The address given.
-        addr: String,
-        /// Attempts made.
-        attempts: u32,
-        /// Time spent.
-        waited: Duration,
-        /// The last attempt's error.
-        last_error: String,
-    },
+    #[error(transparent)]
+    Unreachable(#[from] ConnectError),
 }
 
 /// `host:port` as `http://host:port`; addresses with a scheme are kept.
 pub fn endpoint_uri(addr: &str) -> String {
-    if addr.contains("://") {
-        addr.to_owned()
-    } else {
-        format!("http://{addr}")
-    }
+    acrnav_ops::client::endpoint_uri(addr, false)
 }
 
-/// Connects to `addr` (`host:port` or a URI), retrying with exponential backoff
+/// Connects to `addr` (`host:port` or a URI) without TLS, retrying with exponential backoff
 /// ([`FIRST_BACKOFF`] doubling to [`MAX_BACKOFF`]) until `max_wait` has passed. At least one
 /// attempt is made.
 pub async fn connect_with_backoff(addr: &str, max_wait: Duration) -> Result<Channel, ClientError> {
-    let endpoint = Endpoint::from_shared(endpoint_uri(addr))
-        .map_err(|e| ClientError::InvalidAddress {
-            addr: addr.to_owned(),
-            reason: e.to_string(),
-        })?
-        .tcp_nodelay(true)
-        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
-        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES));
-    let start = Instant::now();
-    let deadline = start + max_wait;
-    let mut backoff = FIRST_BACKOFF;
-    let mut attempts = 0;
-    loop {
-        attempts += 1;
-        let remaining = deadline.saturating_duration_since(Instant::now());
-        let attempt = endpoint
-            .clone()
-            .connect_timeout(remaining.clamp(Duration::from_millis(100), MAX_BACKOFF * 2));
-        let error = match attempt.connect().await {
-            Ok(channel) => return Ok(channel),
-            Err(e) => e,
-        };
-        let now = Instant::now();
-        if now + backoff > deadline {
-            return Err(ClientError::Unreachable {
-                addr: addr.to_owned(),
-                attempts,
-                waited: now - start,
-                last_error: source_chain(&error),
-            });
-        }
-        debug!(addr, attempts, error = %source_chain(&error), ?backoff, "server not reachable yet");
-        tokio::time::sleep(backoff).await;
-        backoff = (backoff * 2).min(MAX_BACKOFF);
-    }
+    connect(addr, max_wait, &Security::insecure()).await
+}
+
+/// [`connect_with_backoff`] with `security`'s TLS settings (the token is added by
+/// [`Security::channel`]).
+pub async fn connect(
+    addr: &str,
+    max_wait: Duration,
+    security: &Security,
+) -> Result<Channel, ClientError> {
+    let endpoint = security.endpoint(addr)?;
+    Ok(acrnav_ops::client::connect_with_backoff(&endpoint, Some(max_wait), || false).await?)
 }
 
 /// A `Replay` client on a new connection (see [`connect_with_backoff`]), with message limits
@@ -117,6 +72,18 @@ pub async fn replay_client(
         .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES))
 }
 
+/// A `Replay` client with `security`'s TLS and token.
+pub async fn secure_replay_client(
+    addr: &str,
+    max_wait: Duration,
+    security: &Security,
+) -> Result<ReplayClient<AuthChannel>, ClientError> {
+    let channel = security.channel(connect(addr, max_wait, security).await?);
+    Ok(ReplayClient::new(channel)
+        .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES))
+}
+
 /// A `Monitor` client on a new connection (see [`connect_with_backoff`]).
 pub async fn monitor_client(
     addr: &str,
@@ -125,16 +92,4 @@ pub async fn monitor_client(
     Ok(MonitorClient::new(
         connect_with_backoff(addr, max_wait).await?,
     ))
-}
-
-/// An error and its sources, `: `-separated (tonic's transport errors hide the cause).
-fn source_chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        source = s.source();
-    }
-    text
 }

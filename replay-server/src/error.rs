@@ -49,6 +49,9 @@ pub enum ServerError {
     /// The shared-memory ingest could not start.
     #[error("shared-memory ingest: {0}")]
     Shm(#[from] acrnav_proto::shm::ShmError),
+    /// TLS, the token or a side listener could not be set up.
+    #[error(transparent)]
+    Ops(#[from] acrnav_ops::OpsError),
     /// The gRPC server failed.
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),

@@ -18,8 +18,10 @@
 //! `<checkpoint.dir>/replay.bin` on demand, every `checkpoint.every_s` and on shutdown, and are
 //! restored on start.
 //!
-//! Start it in-process with [`run`] (the binary `replay-server` is a thin wrapper), connect
-//! with [`client`].
+//! Start it in-process with [`run`] or [`run_with`] (TLS, the shared token, Prometheus metrics
+//! and a plaintext health port from `acrnav_ops`; the binary `replay-server` is a thin wrapper
+//! taking them as `--tls-cert`, `--tls-key`, `--token-file`, `--metrics-listen`,
+//! `--health-listen`), connect with [`client`].
 //!
 //! # Layout
 //! - [`config`]: the configuration, [`ServerConfig`] (TOML, defaults, validation naming the key).
@@ -38,7 +40,8 @@
 //! (samples that had to wait), `rate_limiter_insert_blocked_total`, `rate_limiter_timeouts_total`,
 //! `checkpoints_total`, `checkpoint_failures_total`, `episodes_total`,
 //! `episodes_{success,collision,timeout}_total`, `spinning_total`, `episode_return_sum_total`.
-//! Gauges: `buffer_size`, `buffer_capacity`, `buffer_fill_ratio`, `bytes_per_transition`,
+//! Gauges: `buffer_size`, `buffer_capacity`, `restored_transitions` (from the checkpoint at
+//! start), `buffer_fill_ratio`, `bytes_per_transition`,
 //! `insert_rate_per_s`, `sample_rate_per_s` (last 10 s), `success_rate_recent` and
 //! `episodes_recent` (last 100 episodes), `episode_return_mean`, `actors`,
 //! `newest_policy_version`, `rate_limiter_{samples_per_insert,min_size_to_sample,diff,min_diff,
@@ -83,6 +86,7 @@ use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
 
+use acrnav_ops::Ops;
 use acrnav_proto::v1::monitor_server::MonitorServer;
 use acrnav_proto::v1::replay_server::ReplayServer;
 use tokio::net::TcpListener;
@@ -112,6 +116,16 @@ pub async fn run(
     listener: TcpListener,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), ServerError> {
+    run_with(config, listener, Ops::default(), shutdown).await
+}
+
+/// [`run`] with TLS, the token and the metrics and health side listeners of `ops`.
+pub async fn run_with(
+    config: ServerConfig,
+    listener: TcpListener,
+    mut ops: Ops,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), ServerError> {
     config.validate()?;
     let local_addr = listener.local_addr().map_err(|source| ServerError::Io {
         what: "reading the listener's address".into(),
@@ -125,7 +139,7 @@ pub async fn run(
         None
     };
 
-    let served = serve(&shared, listener, shutdown).await;
+    let served = serve(&shared, listener, &mut ops, shutdown).await;
 
     let stopped = ingest.map_or(Ok(()), Ingest::stop);
     let mut result = served.and(stopped);
@@ -144,6 +158,7 @@ pub async fn run(
 async fn serve(
     shared: &Arc<Shared>,
     listener: TcpListener,
+    ops: &mut Ops,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), ServerError> {
     let cfg = &shared.config;
@@ -188,7 +203,18 @@ async fn serve(
 
     let token = shared.shutdown.clone();
     // Windows far above h2's 64 KiB default: one 256-transition batch is ~94 KB.
-    let server = tonic::transport::Server::builder()
+    let side = ops.spawn_side_servers(
+        MonitorService {
+            shared: Arc::clone(shared),
+        },
+        health_service.clone(),
+        &token,
+    );
+    let server = ops
+        .security
+        .server(shared.local_addr)?
+        .http2_keepalive_interval(Some(acrnav_ops::client::KEEPALIVE_INTERVAL))
+        .http2_keepalive_timeout(Some(acrnav_ops::client::KEEPALIVE_TIMEOUT))
         .initial_stream_window_size(Some(client::STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(client::CONNECTION_WINDOW_BYTES))
         .tcp_nodelay(true)
@@ -207,6 +233,8 @@ async fn serve(
         act_dim = cfg.act_dim,
         capacity = cfg.capacity,
         shm = if cfg.shm.enabled { cfg.shm.run.as_str() } else { "off" },
+        tls = ops.security.serves_tls(),
+        token = ops.security.has_token(),
         "replay server listening"
     );
 
@@ -243,6 +271,9 @@ async fn serve(
         }
     };
     while tasks.join_next().await.is_some() {}
+    for t in side {
+        let _ = t.await;
+    }
     match result {
         Ok(r) => r.map_err(ServerError::from),
         Err(e) => Err(ServerError::Task {

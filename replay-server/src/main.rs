@@ -29,7 +29,10 @@ async fn main() -> anyhow::Result<()> {
         write_atomic(path, &addr.to_string())
             .with_context(|| format!("writing the address file {}", path.display()))?;
     }
-    acrnav_replay_server::run(config, listener, shutdown_signal())
+    let ops = acrnav_ops::Ops::bind(&cli.ops)
+        .await
+        .context("TLS, token and side listeners")?;
+    acrnav_replay_server::run_with(config, listener, ops, shutdown_signal())
         .await
         .context("replay server failed")
 }

@@ -111,7 +111,10 @@ impl Replay for ReplayService {
                     None => break,
                     Some(Ok(batch)) => batch,
                     Some(Err(status)) => {
-                        debug!(?peer, %status, "insert stream ended by the client");
+                        // An undecodable message (INTERNAL from the codec) or a broken stream:
+                        // end the reply with that status, not with OK as if all went well.
+                        debug!(?peer, %status, "insert stream failed");
+                        let _ = tx.send(Err(status)).await;
                         break;
                     }
                 };

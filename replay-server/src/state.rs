@@ -23,6 +23,9 @@ use crate::limiter::{Blocked, RateLimiter};
 
 /// Episodes in the `success_rate_recent` window.
 pub const RECENT_EPISODES: usize = 100;
+/// Actors kept in the monitoring (any client can make up actor ids); a new one beyond this
+/// replaces the one seen least recently.
+const MAX_TRACKED_ACTORS: usize = 4096;
 /// Seconds of history behind `insert_rate_per_s` and `sample_rate_per_s`.
 const RATE_WINDOW: Duration = Duration::from_secs(10);
 
@@ -145,12 +148,16 @@ pub(crate) struct Shared {
     waiting_samplers: AtomicU64,
     waiting_inserters: AtomicU64,
     pub(crate) local_addr: SocketAddr,
+    /// Transitions restored from the checkpoint at start (0 when none).
+    pub(crate) restored: u64,
 }
 
 impl Shared {
     pub(crate) fn new(config: ServerConfig, buffer: ReplayBuffer, local_addr: SocketAddr) -> Self {
         let limiter = RateLimiter::restored(&config.rate_limiter, buffer.len());
+        let restored = buffer.len() as u64;
         Self {
+            restored,
             config,
             core: Mutex::new(Core { buffer, limiter }),
             inserted: Notify::new(),
@@ -347,9 +354,15 @@ impl Shared {
             if h.episode_return_sum.is_finite() {
                 m.episode_return_sum += h.episode_return_sum;
             }
-            let outcomes = std::iter::repeat_n(true, h.episodes_success as usize).chain(
-                std::iter::repeat_n(false, (h.episodes_collision + h.episodes_timeout) as usize),
-            );
+            // Only the last RECENT_EPISODES outcomes (successes first, then the others) can
+            // stay in the window; the header's counts are whatever the publisher wrote (u32
+            // each), so neither add them in u32 nor loop over all of them.
+            let window = RECENT_EPISODES as u64;
+            let others =
+                (u64::from(h.episodes_collision) + u64::from(h.episodes_timeout)).min(window);
+            let successes = u64::from(h.episodes_success).min(window - others);
+            let outcomes = std::iter::repeat_n(true, successes as usize)
+                .chain(std::iter::repeat_n(false, others as usize));
             for success in outcomes {
                 push_recent(&mut m.recent, success);
             }
@@ -421,6 +434,16 @@ impl Shared {
         let mut m = self.monitor();
         if let Some(v) = policy_version {
             m.newest_policy = m.newest_policy.max(v);
+        }
+        if m.actors.len() >= MAX_TRACKED_ACTORS
+            && !m.actors.contains_key(id)
+            && let Some(stalest) = m
+                .actors
+                .iter()
+                .min_by_key(|(_, a)| a.last_seen)
+                .map(|(k, _)| k.clone())
+        {
+            m.actors.remove(&stalest);
         }
         let entry = m.actors.entry(id.to_owned()).or_insert(ActorEntry {
             transitions: 0,
@@ -572,6 +595,7 @@ impl Shared {
         let mut gauges: HashMap<String, f64> = [
             ("buffer_size", size as f64),
             ("buffer_capacity", capacity as f64),
+            ("restored_transitions", self.restored as f64),
             ("buffer_fill_ratio", size as f64 / capacity as f64),
             ("bytes_per_transition", bytes_per_transition as f64),
             ("rate_limiter_samples_per_insert", state.samples_per_insert),

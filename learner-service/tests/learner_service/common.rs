@@ -37,10 +37,22 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(bin_name: &str, args: &[String], log_dir: &Path, name: &str) -> Self {
+        Self::spawn_env(bin_name, args, &[], log_dir, name)
+    }
+
+    /// [`Proc::spawn`] with extra environment variables.
+    pub fn spawn_env(
+        bin_name: &str,
+        args: &[String],
+        envs: &[(&str, &str)],
+        log_dir: &Path,
+        name: &str,
+    ) -> Self {
         let log_path = log_dir.join(format!("{name}.log"));
         let log = std::fs::File::create(&log_path).expect("log file");
         let child = Command::new(bin(bin_name))
             .args(args)
+            .envs(envs.iter().copied())
             .stdin(Stdio::null())
             .stdout(log.try_clone().expect("log"))
             .stderr(log)
@@ -48,6 +60,35 @@ impl Proc {
             .env("RUST_LOG", "info")
             .spawn()
             .unwrap_or_else(|e| panic!("starting {bin_name}: {e}"));
+        Self {
+            name: name.to_owned(),
+            child: Some(child),
+            log: log_path,
+        }
+    }
+
+    /// Runs `bin_name` inside the network namespace `netns` (`ip netns exec`, which execs it:
+    /// the child is the binary itself).
+    pub fn spawn_in_netns(
+        netns: &str,
+        bin_name: &str,
+        args: &[String],
+        log_dir: &Path,
+        name: &str,
+    ) -> Self {
+        let log_path = log_dir.join(format!("{name}.log"));
+        let log = std::fs::File::create(&log_path).expect("log file");
+        let child = Command::new("ip")
+            .args(["netns", "exec", netns])
+            .arg(bin(bin_name))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().expect("log"))
+            .stderr(log)
+            .env("OMP_NUM_THREADS", "1")
+            .env("RUST_LOG", "info")
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {bin_name} in {netns}: {e}"));
         Self {
             name: name.to_owned(),
             child: Some(child),
@@ -130,6 +171,25 @@ pub fn wait_addr(path: &Path, proc: &mut Proc) -> String {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// A port that was free a moment ago (for side listeners whose address no file reports).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("free port")
+        .port()
+}
+
+/// `args` with `flag` set to `value` (replaced when present).
+pub fn with(mut args: Vec<String>, flag: &str, value: &str) -> Vec<String> {
+    if let Some(i) = args.iter().position(|a| a == flag) {
+        args[i + 1] = value.to_owned();
+    } else {
+        args.push(flag.to_owned());
+        args.push(value.to_owned());
+    }
+    args
 }
 
 pub fn rt() -> tokio::runtime::Runtime {

@@ -155,3 +155,151 @@ fn flags_override_the_config_file() {
         Cli::try_parse_from(["replay-server", "--config", "/nonexistent/replay.toml"]).unwrap();
     assert!(matches!(cli.to_config(), Err(ConfigError::Read { .. })));
 }
+
+/// A config file with `text`, read the way the binary reads it (`--config FILE`: parse, then
+/// validate); the error's text.
+fn refused(text: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("replay.toml");
+    std::fs::write(&file, text).unwrap();
+    let cli = Cli::try_parse_from(["replay-server", "--config", file.to_str().unwrap()]).unwrap();
+    match cli.to_config() {
+        Ok(c) => panic!("accepted {text:?} as {c:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn unknown_keys_are_refused_in_every_section() {
+    // (file, the key the error must name, its line)
+    let cases = [
+        ("capacity = 10\nbogus_key = 1\n", "bogus_key", 2),
+        ("[rate_limiter]\ntimeout = 3.0\n", "timeout", 2),
+        ("[shm]\nenabled = false\nrun_name = \"x\"\n", "run_name", 3),
+        ("[checkpoint]\ndirectory = \"/tmp/x\"\n", "directory", 2),
+        // A whole unknown section, and a known key in the wrong section.
+        ("[metrics]\nport = 9000\n", "metrics", 1),
+        ("[shm]\ncapacity = 10\n", "capacity", 2),
+        ("[rate_limiter.extra]\nx = 1\n", "extra", 1),
+    ];
+    for (text, key, line) in cases {
+        let e = refused(text);
+        assert!(e.contains(&format!("`{key}`")), "{text:?}: {e}");
+        assert!(e.contains(&format!("line {line}")), "{text:?}: {e}");
+    }
+}
+
+#[test]
+fn out_of_range_values_in_a_file_are_refused_with_the_key_named() {
+    // Each a file that parses but cannot be used, or a value of the wrong sign or type; the
+    // error names the dotted key.
+    let cases = [
+        ("capacity = 0", "capacity"),
+        ("capacity = -1", "capacity"),
+        ("obs_dim = 0", "obs_dim"),
+        ("obs_dim = 5000000000", "obs_dim"),
+        ("act_dim = 0", "act_dim"),
+        ("max_insert_batch = 0", "max_insert_batch"),
+        ("max_insert_batch = 1000000", "max_insert_batch"),
+        ("max_sample_batch = 0", "max_sample_batch"),
+        ("max_prefetch = 0", "max_prefetch"),
+        ("default_prefetch = 0", "default_prefetch"),
+        ("max_message_bytes = 1000", "max_message_bytes"),
+        ("max_message_bytes = -5", "max_message_bytes"),
+        ("shutdown_grace_s = -1.0", "shutdown_grace_s"),
+        ("shutdown_grace_s = inf", "shutdown_grace_s"),
+        ("shutdown_grace_s = nan", "shutdown_grace_s"),
+        ("seed = -3", "seed"),
+        ("[rate_limiter]\ntimeout_s = -1.0", "rate_limiter.timeout_s"),
+        ("[rate_limiter]\ntimeout_s = 0.0", "rate_limiter.timeout_s"),
+        ("[rate_limiter]\ntimeout_s = nan", "rate_limiter.timeout_s"),
+        (
+            "[rate_limiter]\nsamples_per_insert = -0.5",
+            "rate_limiter.samples_per_insert",
+        ),
+        (
+            "[rate_limiter]\nsamples_per_insert = inf",
+            "rate_limiter.samples_per_insert",
+        ),
+        (
+            "[rate_limiter]\nerror_buffer = -1.0",
+            "rate_limiter.error_buffer",
+        ),
+        (
+            "[rate_limiter]\nmin_size_to_sample = -1",
+            "min_size_to_sample",
+        ),
+        (
+            "capacity = 100\n[rate_limiter]\nmin_size_to_sample = 101",
+            "rate_limiter.min_size_to_sample",
+        ),
+        ("[rate_limiter]\nblock_inserts = \"yes\"", "block_inserts"),
+        ("[shm]\nrun = \"\"", "shm.run"),
+        ("[shm]\nrun = \"../etc\"", "shm.run"),
+        ("[shm]\npoll_interval_us = 0", "shm.poll_interval_us"),
+        ("[shm]\npoll_interval_us = 2000000", "shm.poll_interval_us"),
+        ("[shm]\ntransitions_buffer = 0", "shm.transitions_buffer"),
+        ("[shm]\nmax_actors = 0", "shm.max_actors"),
+        ("[shm]\nmax_actors = 70000", "shm.max_actors"),
+        ("[shm]\nspare_ports = 65536", "spare_ports"),
+        ("[checkpoint]\nevery_s = -5.0", "checkpoint.every_s"),
+        ("[checkpoint]\nevery_s = 60.0", "checkpoint.every_s"),
+        ("[checkpoint]\non_exit = true", "checkpoint.on_exit"),
+    ];
+    for (text, field) in cases {
+        let e = refused(text);
+        assert!(
+            e.contains(field),
+            "{text:?}: the error does not name `{field}`: {e}"
+        );
+    }
+}
+
+/// The binary refuses such files at start, naming the key, with a failing exit status.
+#[test]
+fn the_binary_refuses_a_bad_config_file() {
+    let dir = tempfile::tempdir().unwrap();
+    for (text, field) in [
+        (
+            "[rate_limiter]\ntimeout_s = -1.0\n",
+            "rate_limiter.timeout_s",
+        ),
+        ("[checkpoint]\nrestore = true\nkeep = 3\n", "keep"),
+    ] {
+        let file = dir.path().join("replay.toml");
+        std::fs::write(&file, text).unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_replay-server"))
+            .arg("--config")
+            .arg(&file)
+            .args(["--listen", "127.0.0.1:0", "--no-shm"])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{text:?} accepted");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(field), "{text:?}: {stderr}");
+    }
+}
+
+/// Durations so large that `Duration::from_secs_f64` panics (above ~1.8e19 s) or that overflow
+/// `Instant + Duration` (above ~9.2e18 s) pass `validate` today: `shutdown_grace_s = 1e300`
+/// panics the server on shutdown (no final checkpoint), `rate_limiter.timeout_s = 1e300` panics
+/// every `Sample` handler, `checkpoint.every_s = 1e300` the periodic checkpoint task.
+#[test]
+#[ignore = "needs an upper bound on the seconds settings in ServerConfig::validate (config.rs)"]
+fn absurdly_long_durations_are_refused() {
+    for (text, field) in [
+        ("shutdown_grace_s = 1e300", "shutdown_grace_s"),
+        (
+            "[rate_limiter]\ntimeout_s = 1e300",
+            "rate_limiter.timeout_s",
+        ),
+        ("[rate_limiter]\ntimeout_s = 1e19", "rate_limiter.timeout_s"),
+        (
+            "[checkpoint]\ndir = \"/tmp/x\"\nevery_s = 1e300",
+            "checkpoint.every_s",
+        ),
+    ] {
+        let e = refused(text);
+        assert!(e.contains(field), "{text:?}: {e}");
+    }
+}

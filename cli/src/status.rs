@@ -1,0 +1,341 @@
+//! `acrnav status`: a live terminal view of a running distributed run, from each component's
+//! `acrnav.v1.Monitor/GetStats` (replay fill and rates, learner step and losses, actors and
+//! their policy lag, recent success rate). `acrnav certs`: a private CA and server certificate.
+//!
+//! Addresses come from flags or from the run directory of `acrnav run` (`<run>/addr/`).
+//! Unreachable components are shown as such; the view keeps refreshing.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use acrnav_ops::{Security, SecurityArgs};
+use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_proto::v1::{Stats, StatsRequest};
+use anyhow::{Context, Result};
+
+/// `acrnav status` flags.
+#[derive(Debug, clap::Args)]
+pub struct StatusArgs {
+    /// Run directory of `acrnav run` (reads the addresses in `<run>/addr/`).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// The replay-server's address.
+    #[arg(long)]
+    pub replay: Option<String>,
+    /// The learner's address.
+    #[arg(long)]
+    pub learner: Option<String>,
+    /// An actor-worker's monitoring address (repeatable).
+    #[arg(long = "actor")]
+    pub actors: Vec<String>,
+    /// Seconds between refreshes.
+    #[arg(long, default_value_t = 1.0)]
+    pub interval_s: f64,
+    /// Print one snapshot and exit (for scripts); exits non-zero when a component is unreachable.
+    #[arg(long)]
+    pub once: bool,
+    /// TLS (`--tls-ca`) and the token, when the components require them.
+    #[command(flatten)]
+    pub security: SecurityArgs,
+}
+
+struct Target {
+    role: &'static str,
+    addr: String,
+}
+
+fn targets(args: &StatusArgs) -> Result<Vec<Target>> {
+    let mut t = Vec::new();
+    let mut replay = args.replay.clone();
+    let mut learner = args.learner.clone();
+    let mut actors = args.actors.clone();
+    if let Some(run) = &args.run_dir {
+        let dir = run.join("addr");
+        let read = |name: &str| {
+            std::fs::read_to_string(dir.join(name))
+                .ok()
+                .map(|s| s.trim().to_owned())
+        };
+        replay = replay.or_else(|| read("replay"));
+        learner = learner.or_else(|| read("learner"));
+        let mut found: Vec<(u32, String)> = std::fs::read_dir(&dir)
+            .with_context(|| format!("reading {} (is it a run of `acrnav run`?)", dir.display()))?
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let i = name.strip_prefix("actor-")?.parse().ok()?;
+                Some((i, read(&name)?))
+            })
+            .collect();
+        found.sort();
+        actors.extend(found.into_iter().map(|(_, a)| a));
+    }
+    if let Some(a) = replay {
+        t.push(Target {
+            role: "replay-server",
+            addr: a,
+        });
+    }
+    if let Some(a) = learner {
+        t.push(Target {
+            role: "learner",
+            addr: a,
+        });
+    }
+    t.extend(actors.into_iter().map(|addr| Target {
+        role: "actor-worker",
+        addr,
+    }));
+    anyhow::ensure!(
+        !t.is_empty(),
+        "nothing to watch: give --run-dir, --replay, --learner or --actor"
+    );
+    Ok(t)
+}
+
+async fn fetch(sec: &Security, addr: &str) -> Result<Stats, String> {
+    let endpoint = sec.endpoint(addr).map_err(|e| e.to_string())?;
+    let ch = tokio::time::timeout(Duration::from_secs(3), endpoint.connect())
+        .await
+        .map_err(|_| "connect timed out".to_owned())?
+        .map_err(|e| format!("unreachable ({e})"))?;
+    let mut req = tonic::Request::new(StatsRequest {});
+    req.set_timeout(Duration::from_secs(3));
+    MonitorClient::new(sec.channel(ch))
+        .get_stats(req)
+        .await
+        .map(tonic::Response::into_inner)
+        .map_err(|s| format!("{:?}: {}", s.code(), s.message()))
+}
+
+/// Runs the view until Ctrl-C (or once).
+pub fn run(args: &StatusArgs) -> Result<()> {
+    let sec = Security::from_args(&args.security).context("TLS and token settings")?;
+    let targets = targets(args)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
+    loop {
+        let snaps: Vec<(&Target, Result<Stats, String>)> = rt.block_on(async {
+            let mut v = Vec::new();
+            for t in &targets {
+                v.push((t, fetch(&sec, &t.addr).await));
+            }
+            v
+        });
+        let view = render(&snaps);
+        if tty && !args.once {
+            print!("\x1b[2J\x1b[H");
+        }
+        print!("{view}");
+        if args.once {
+            let down: Vec<_> = snaps
+                .iter()
+                .filter(|(_, s)| s.is_err())
+                .map(|(t, _)| format!("{} {}", t.role, t.addr))
+                .collect();
+            anyhow::ensure!(down.is_empty(), "unreachable: {}", down.join(", "));
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_secs_f64(args.interval_s.max(0.1)));
+    }
+}
+
+fn g(s: &Stats, k: &str) -> Option<f64> {
+    s.gauges.get(k).or_else(|| s.counters.get(k)).copied()
+}
+
+fn num(v: Option<f64>) -> String {
+    match v {
+        None => "-".into(),
+        Some(v) if v.abs() >= 1000.0 => {
+            let n = v.round() as i64;
+            let s = n.unsigned_abs().to_string();
+            let mut out = String::new();
+            for (i, c) in s.chars().enumerate() {
+                if i > 0 && (s.len() - i).is_multiple_of(3) {
+                    out.push(',');
+                }
+                out.push(c);
+            }
+            if n < 0 { format!("-{out}") } else { out }
+        }
+        Some(v) if v.fract() == 0.0 => format!("{v:.0}"),
+        Some(v) => format!("{v:.3}"),
+    }
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{:.1} %", 100.0 * v))
+}
+
+fn hms(s: f64) -> String {
+    let s = s as u64;
+    format!("{:02}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// The text of one refresh.
+fn render(snaps: &[(&Target, Result<Stats, String>)]) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "acrnav status  (Ctrl-C to quit)");
+    let mut actor_rows: Vec<acrnav_proto::v1::ActorStatus> = Vec::new();
+    for (t, s) in snaps {
+        let s = match s {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = writeln!(o, "\n{} {}: {e}", t.role, t.addr);
+                continue;
+            }
+        };
+        let _ = writeln!(o, "\n{} {}  up {}", t.role, t.addr, hms(s.uptime_s));
+        match t.role {
+            "replay-server" => {
+                let _ = writeln!(
+                    o,
+                    "  buffer    {} / {} ({})   insert {}/s   sample {}/s   limiter {}",
+                    num(g(s, "buffer_size")),
+                    num(g(s, "buffer_capacity")),
+                    pct(g(s, "buffer_fill_ratio")),
+                    num(g(s, "insert_rate_per_s")),
+                    num(g(s, "sample_rate_per_s")),
+                    s.labels
+                        .get("rate_limiter_state")
+                        .map_or("-", String::as_str),
+                );
+                let _ = writeln!(
+                    o,
+                    "  episodes  {}   success (last {}) {}   spinning {}   rejected batches {}",
+                    num(g(s, "episodes_total")),
+                    num(g(s, "episodes_recent")),
+                    pct(g(s, "success_rate_recent")),
+                    num(g(s, "spinning_total")),
+                    num(g(s, "rejected_batches_total")),
+                );
+                let _ = writeln!(
+                    o,
+                    "  checkpoint {} s ago, {} transitions   (failures {})",
+                    num(g(s, "last_checkpoint_age_s").map(f64::round)),
+                    num(g(s, "last_checkpoint_transitions")),
+                    num(g(s, "checkpoint_failures_total")),
+                );
+                if actor_rows.is_empty() {
+                    actor_rows.clone_from(&s.actors);
+                }
+            }
+            "learner" => {
+                let _ = writeln!(
+                    o,
+                    "  step {}   updates/s {}   policy v{}   algo {}   checkpoints {}",
+                    num(g(s, "learner_step")),
+                    num(g(s, "updates_per_s")),
+                    num(g(s, "policy_version")),
+                    s.labels.get("algo").map_or("-", String::as_str),
+                    num(g(s, "checkpoints_total")),
+                );
+                let mut losses = format!(
+                    "  loss critic {}  q {}",
+                    num(g(s, "loss_critic")),
+                    num(g(s, "q_mean"))
+                );
+                for (k, label) in [
+                    ("loss_actor", "actor"),
+                    ("loss_acr_smooth", "smooth"),
+                    ("loss_acr_obstacle", "obstacle"),
+                    ("loss_acr_boundary", "boundary"),
+                    ("sac_alpha", "alpha"),
+                ] {
+                    if let Some(v) = g(s, k) {
+                        let _ = write!(losses, "  {label} {}", num(Some(v)));
+                    }
+                }
+                let _ = writeln!(o, "{losses}");
+                // The learner's view of the actors (from their reports) carries the policy lag.
+                if !s.actors.is_empty() {
+                    actor_rows.clone_from(&s.actors);
+                }
+            }
+            _ => {
+                let _ = writeln!(
+                    o,
+                    "  env steps {}   {}/s   episodes {}   success (recent) {}   policy v{}   dropped {}",
+                    num(g(s, "env_steps_total")),
+                    num(g(s, "env_steps_per_s")),
+                    num(g(s, "episodes_total")),
+                    pct(g(s, "success_rate_recent")),
+                    num(g(s, "policy_version")),
+                    num(g(s, "dropped_transitions_total")),
+                );
+            }
+        }
+    }
+    if !actor_rows.is_empty() {
+        actor_rows.sort_by(|a, b| a.actor_id.cmp(&b.actor_id));
+        let _ = writeln!(
+            o,
+            "\n{:<14} {:>8} {:>5} {:>12} {:>9} {:>7}",
+            format!("actors ({})", actor_rows.len()),
+            "policy",
+            "lag",
+            "steps",
+            "episodes",
+            "seen"
+        );
+        for a in &actor_rows {
+            let _ = writeln!(
+                o,
+                "  {:<12} {:>8} {:>5} {:>12} {:>9} {:>6.1}s",
+                a.actor_id,
+                format!("v{}", a.policy_version),
+                a.policy_lag,
+                num(Some(a.transitions as f64)),
+                a.episodes,
+                a.seconds_since_seen
+            );
+        }
+    }
+    o
+}
+
+/// `acrnav certs` flags.
+#[derive(Debug, clap::Args)]
+pub struct CertsArgs {
+    /// Folder for ca.crt, tls.crt, tls.key (the names of a Kubernetes TLS Secret plus its CA).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// DNS names or IP addresses the server certificate is valid for (repeatable).
+    #[arg(long = "host", required = true)]
+    pub hosts: Vec<String>,
+}
+
+/// Writes a new private CA and a server certificate signed by it.
+pub fn certs(args: &CertsArgs) -> Result<()> {
+    let c = acrnav_ops::certs::generate(&args.hosts)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    for (name, text) in [
+        ("ca.crt", &c.ca_pem),
+        ("tls.crt", &c.cert_pem),
+        ("tls.key", &c.key_pem),
+    ] {
+        let p = args.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        std::fs::set_permissions(
+            args.out.join("tls.key"),
+            std::fs::Permissions::from_mode(0o600),
+        )?;
+    }
+    println!(
+        "wrote {0}/ca.crt, {0}/tls.crt, {0}/tls.key for {1}\n\
+         servers: --tls-cert {0}/tls.crt --tls-key {0}/tls.key; clients: --tls-ca {0}/ca.crt\n\
+         Kubernetes: kubectl create secret generic acrnav-tls --from-file={0}/tls.crt --from-file={0}/tls.key --from-file={0}/ca.crt",
+        args.out.display(),
+        args.hosts.join(", ")
+    );
+    Ok(())
+}

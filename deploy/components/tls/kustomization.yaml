@@ -1,0 +1,94 @@
+# TLS (rustls) on every gRPC endpoint of replay-server, learner and actor-workers. Include it in
+# an overlay (`components: [../../components/tls]`, see ../../overlays/example-tls) after creating
+# Secret acrnav-tls in the namespace:
+#
+#   kubectl -n acrnav create secret generic acrnav-tls \
+#     --from-file=tls.crt --from-file=tls.key --from-file=ca.crt
+#
+# tls.crt/tls.key: a server certificate (signed by ca.crt) whose SANs cover the names the clients
+# dial: acrnav-replay-0.acrnav-replay, acrnav-learner (and their .<namespace>.svc forms if you
+# use those). ca.crt: the CA the clients trust. The servers get --tls-cert/--tls-key, the
+# clients (learner, actors) --tls-ca, and the addresses turn https://. The kubelet probes stay
+# on the plaintext health-only port 8081 (--health-listen): native gRPC probes cannot speak TLS.
+#
+# The `test` operations pin the argument positions of the base: if the base's args move, the
+# render fails here instead of silently producing a half-TLS deployment.
+apiVersion: kustomize.config.k8s.io/v1alpha1
+kind: Component
+
+patches:
+  - target:
+      kind: StatefulSet
+      name: acrnav-replay
+    patch: |-
+      - op: test
+        path: /spec/template/spec/containers/0/name
+        value: replay-server
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-cert=/etc/acrnav/tls/tls.crt
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-key=/etc/acrnav/tls/tls.key
+      - op: add
+        path: /spec/template/spec/containers/0/volumeMounts/-
+        value: {name: tls, mountPath: /etc/acrnav/tls, readOnly: true}
+      - op: add
+        path: /spec/template/spec/volumes/-
+        value: {name: tls, secret: {secretName: acrnav-tls, defaultMode: 0440}}
+  - target:
+      kind: StatefulSet
+      name: acrnav-learner
+    patch: |-
+      - op: test
+        path: /spec/template/spec/containers/0/args/2
+        value: --replay=http://acrnav-replay-0.acrnav-replay:50051
+      - op: replace
+        path: /spec/template/spec/containers/0/args/2
+        value: --replay=https://acrnav-replay-0.acrnav-replay:50051
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-cert=/etc/acrnav/tls/tls.crt
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-key=/etc/acrnav/tls/tls.key
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-ca=/etc/acrnav/tls/ca.crt
+      - op: add
+        path: /spec/template/spec/containers/0/volumeMounts/-
+        value: {name: tls, mountPath: /etc/acrnav/tls, readOnly: true}
+      - op: add
+        path: /spec/template/spec/volumes/-
+        value: {name: tls, secret: {secretName: acrnav-tls, defaultMode: 0440}}
+  - target:
+      kind: Deployment
+      name: acrnav-actor
+    patch: |-
+      - op: test
+        path: /spec/template/spec/containers/0/args/3
+        value: --replay=http://acrnav-replay-0.acrnav-replay:50051
+      - op: replace
+        path: /spec/template/spec/containers/0/args/3
+        value: --replay=https://acrnav-replay-0.acrnav-replay:50051
+      - op: test
+        path: /spec/template/spec/containers/0/args/4
+        value: --learner=http://acrnav-learner:50052
+      - op: replace
+        path: /spec/template/spec/containers/0/args/4
+        value: --learner=https://acrnav-learner:50052
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-cert=/etc/acrnav/tls/tls.crt
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-key=/etc/acrnav/tls/tls.key
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --tls-ca=/etc/acrnav/tls/ca.crt
+      - op: add
+        path: /spec/template/spec/containers/0/volumeMounts/-
+        value: {name: tls, mountPath: /etc/acrnav/tls, readOnly: true}
+      - op: add
+        path: /spec/template/spec/volumes/-
+        value: {name: tls, secret: {secretName: acrnav-tls, defaultMode: 0440}}

@@ -1,0 +1,453 @@
+//! Faults survived: SIGKILL of an actor, of the learner and of the replay-server mid-run, a
+//! full disk under the replay checkpoint, and corrupt checkpoints. Each test states (and
+//! prints) what was lost.
+
+use std::path::Path;
+use std::time::Duration;
+
+use acrnav_proto::v1::replay_client::ReplayClient;
+use acrnav_proto::v1::{CheckpointRequest, TransitionBatch};
+
+use super::common::{
+    Proc, actor_args, eventually, get, learner_args, replay_args, rt, run_name, stats, wait_addr,
+    with, write_config,
+};
+
+const LIMIT: Duration = Duration::from_secs(240);
+
+fn restart_addr_file(d: &Path, name: &str) {
+    let _ = std::fs::remove_file(d.join(name));
+}
+
+/// An actor killed with SIGKILL: the learner keeps updating on the other actor's data; the
+/// actor restarted with the same index rejoins and receives the current policy. Lost: the
+/// killed actor's unsent transitions (at most one batch per environment step window) and its
+/// partial episodes.
+#[test]
+fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let run = run_name("fka");
+    let cfg = write_config(d, 2);
+    let rt = rt();
+    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 2), d, "replay");
+    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
+    let mut learner = Proc::spawn(
+        "learner",
+        &learner_args(d, &cfg, &run, &replay_addr, 2),
+        d,
+        "learner",
+    );
+    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
+    let spawn_actor = |i: usize, transport: &str, name: &str| {
+        Proc::spawn(
+            "actor-worker",
+            &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, i, transport, 2),
+            d,
+            name,
+        )
+    };
+    let mut a0 = spawn_actor(0, "shm", "actor-0");
+    let mut a1 = spawn_actor(1, "grpc", "actor-1");
+    let a0_addr = wait_addr(&d.join("actor-0.addr"), &mut a0);
+    eventually("20 learner updates", LIMIT, || {
+        assert!(learner.alive() && a0.alive() && a1.alive());
+        rt.block_on(stats(&learner_addr))
+            .is_some_and(|l| get(&l, "updates_total") >= 20.0)
+    });
+    let before = rt.block_on(stats(&a0_addr)).expect("actor-0 stats");
+    a0.kill();
+    let at_kill = get(
+        &rt.block_on(stats(&learner_addr)).expect("learner"),
+        "updates_total",
+    );
+    let replay_at_kill = get(
+        &rt.block_on(stats(&replay_addr)).expect("replay"),
+        "inserted_total",
+    );
+    eventually(
+        "the learner and actor-1 keep going without actor-0",
+        LIMIT,
+        || {
+            assert!(learner.alive() && a1.alive() && replay.alive());
+            let l = rt.block_on(stats(&learner_addr)).expect("learner");
+            let r = rt.block_on(stats(&replay_addr)).expect("replay");
+            get(&l, "updates_total") >= at_kill + 20.0
+                && get(&r, "inserted_total") > replay_at_kill + 100.0
+        },
+    );
+    restart_addr_file(d, "actor-0.addr");
+    let mut a0 = spawn_actor(0, "shm", "actor-0-restarted");
+    let a0_addr = wait_addr(&d.join("actor-0.addr"), &mut a0);
+    let version_at_restart = get(
+        &rt.block_on(stats(&learner_addr)).expect("learner"),
+        "policy_version",
+    );
+    eventually(
+        "the restarted actor gets the current policy and sends again",
+        LIMIT,
+        || {
+            assert!(a0.alive(), "restarted actor-0 died");
+            let a = rt.block_on(stats(&a0_addr));
+            a.is_some_and(|a| {
+                get(&a, "policy_version") >= version_at_restart
+                    && get(&a, "transitions_acked_total") > 0.0
+            })
+        },
+    );
+    eprintln!(
+        "lost with actor-0: its transitions not yet published at the kill (it had sent {} of {} env steps)",
+        get(&before, "transitions_sent_total"),
+        get(&before, "env_steps_total"),
+    );
+    assert!(a1.terminate() && a0.terminate());
+    assert!(learner.terminate() && replay.terminate());
+}
+
+/// The learner killed with SIGKILL: the restarted learner resumes from its last checkpoint
+/// with the same update count, optimiser step counts and policy version, republishes that
+/// version, and goes on. Lost: the updates since the last checkpoint (`--checkpoint-every-s`).
+#[test]
+fn a_killed_learner_resumes_from_its_checkpoint() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let run = run_name("fkl");
+    let cfg = write_config(d, 1);
+    let rt = rt();
+    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 1), d, "replay");
+    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
+    let largs = with(
+        learner_args(d, &cfg, &run, &replay_addr, 1),
+        "--checkpoint-every-s",
+        "0.5",
+    );
+    let mut learner = Proc::spawn("learner", &largs, d, "learner");
+    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
+    let mut actor = Proc::spawn(
+        "actor-worker",
+        &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, 0, "grpc", 1),
+        d,
+        "actor-0",
+    );
+    let actor_addr = wait_addr(&d.join("actor-0.addr"), &mut actor);
+    eventually("2 learner checkpoints after 20 updates", LIMIT, || {
+        assert!(learner.alive() && actor.alive());
+        rt.block_on(stats(&learner_addr)).is_some_and(|l| {
+            get(&l, "updates_total") >= 20.0 && get(&l, "checkpoints_total") >= 2.0
+        })
+    });
+    let updates_before_kill = rt
+        .block_on(stats(&learner_addr))
+        .map_or(0.0, |l| get(&l, "updates_total"));
+    learner.kill();
+    let ck = d.join("run/learner");
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ck.join("learner.json")).expect("json"))
+            .expect("learner.json");
+    let agent: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ck.join("agent.json")).expect("json"))
+            .expect("agent.json");
+    let updates = state["updates"].as_f64().expect("updates");
+    let version = state["policy_version"].as_f64().expect("version");
+    assert_eq!(
+        agent["updates"].as_f64(),
+        Some(updates),
+        "agent.json and learner.json are from different checkpoints"
+    );
+
+    restart_addr_file(d, "learner.addr");
+    let mut learner = Proc::spawn("learner", &largs, d, "learner-restarted");
+    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
+    let s = rt.block_on(stats(&learner_addr)).expect("stats");
+    assert_eq!(get(&s, "resumed_updates"), updates);
+    assert_eq!(get(&s, "resumed_policy_version"), version);
+    assert_eq!(
+        Some(get(&s, "resumed_critic_opt_steps")),
+        agent["critic_steps"].as_f64()
+    );
+    assert_eq!(
+        Some(get(&s, "resumed_actor_opt_steps")),
+        agent["actor_steps"].as_f64()
+    );
+    assert!(get(&s, "updates_total") >= updates);
+    eventually(
+        "the restarted learner trains on and the actor follows",
+        LIMIT,
+        || {
+            assert!(learner.alive() && actor.alive());
+            let l = rt.block_on(stats(&learner_addr)).expect("learner");
+            let a = rt.block_on(stats(&actor_addr)).expect("actor");
+            get(&l, "updates_total") >= updates + 10.0 && get(&a, "policy_version") > version
+        },
+    );
+    eprintln!(
+        "learner killed at update >= {updates_before_kill}: resumed at update {updates}, policy version {version}; lost about {} updates (those after the checkpoint)",
+        updates_before_kill - updates
+    );
+    assert!(actor.terminate() && learner.terminate() && replay.terminate());
+}
+
+/// The replay-server killed with SIGKILL and restarted on the same address: it restores its
+/// last checkpoint; actors and learner reconnect by themselves (backoff, deadlines) and go on.
+/// Lost: the transitions inserted after the last checkpoint (`--checkpoint-every-s`).
+#[test]
+fn a_killed_replay_server_restores_its_checkpoint_and_clients_reconnect() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let run = run_name("fkr");
+    let cfg = write_config(d, 1);
+    let rt = rt();
+    let rargs = with(replay_args(d, &run, 1), "--checkpoint-every-s", "0.5");
+    let mut replay = Proc::spawn("replay-server", &rargs, d, "replay");
+    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
+    let mut learner = Proc::spawn(
+        "learner",
+        &learner_args(d, &cfg, &run, &replay_addr, 1),
+        d,
+        "learner",
+    );
+    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
+    let mut actor = Proc::spawn(
+        "actor-worker",
+        &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, 0, "grpc", 1),
+        d,
+        "actor-0",
+    );
+    let mut checkpointed = 0.0;
+    eventually("a replay checkpoint and 10 updates", LIMIT, || {
+        assert!(learner.alive() && actor.alive() && replay.alive());
+        let r = rt.block_on(stats(&replay_addr)).expect("replay");
+        let l = rt.block_on(stats(&learner_addr)).expect("learner");
+        checkpointed = r
+            .gauges
+            .get("last_checkpoint_transitions")
+            .copied()
+            .unwrap_or(0.0);
+        checkpointed >= 400.0 && get(&l, "updates_total") >= 10.0
+    });
+    let before = rt.block_on(stats(&replay_addr)).expect("replay");
+    replay.kill();
+    let size_at_kill = get(&before, "buffer_size");
+    let updates_at_kill = get(
+        &rt.block_on(stats(&learner_addr)).expect("learner"),
+        "updates_total",
+    );
+    // Down for a while: clients must keep retrying, not hang or exit.
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(learner.alive() && actor.alive());
+    restart_addr_file(d, "replay.addr");
+    let rargs = with(rargs, "--listen", &replay_addr);
+    let mut replay = Proc::spawn("replay-server", &rargs, d, "replay-restarted");
+    assert_eq!(wait_addr(&d.join("replay.addr"), &mut replay), replay_addr);
+    let r = rt.block_on(stats(&replay_addr)).expect("replay stats");
+    let restored = get(&r, "restored_transitions");
+    assert!(
+        restored >= checkpointed && restored <= size_at_kill,
+        "restored {restored}, last checkpoint seen {checkpointed}, size at kill {size_at_kill}"
+    );
+    eventually(
+        "the actor inserts and the learner samples again",
+        LIMIT,
+        || {
+            assert!(learner.alive() && actor.alive() && replay.alive());
+            let r = rt.block_on(stats(&replay_addr)).expect("replay");
+            let l = rt.block_on(stats(&learner_addr)).expect("learner");
+            get(&r, "inserted_grpc_total") > 0.0
+                && get(&r, "sampled_total") > 0.0
+                && get(&l, "updates_total") > updates_at_kill + 5.0
+        },
+    );
+    eprintln!(
+        "replay-server killed: {size_at_kill} transitions held, {restored} restored; lost {}",
+        size_at_kill - restored
+    );
+    assert!(actor.terminate() && learner.terminate() && replay.terminate());
+}
+
+fn batch(n: u32, seq: u64) -> TransitionBatch {
+    let obs = 44;
+    TransitionBatch {
+        obs_dim: obs,
+        act_dim: 2,
+        count: n,
+        obs: vec![0.5; (n * obs) as usize],
+        actions: vec![0.1; (n * 2) as usize],
+        rewards: vec![1.0; n as usize],
+        next_obs: vec![0.25; (n * obs) as usize],
+        terminated: vec![false; n as usize],
+        truncated: vec![false; n as usize],
+        actor_id: "disk-test".into(),
+        policy_version: 0,
+        seq,
+        episodes: Vec::new(),
+    }
+}
+
+async fn insert(c: &mut ReplayClient<tonic::transport::Channel>, batches: u32, first_seq: u64) {
+    let msgs: Vec<_> = (0..batches)
+        .map(|i| batch(250, first_seq + u64::from(i)))
+        .collect();
+    let mut acks = c
+        .insert(tokio_stream::iter(msgs))
+        .await
+        .expect("insert")
+        .into_inner();
+    let mut n = 0;
+    while let Some(_ack) = acks.message().await.expect("ack") {
+        n += 1;
+    }
+    assert_eq!(n, batches);
+}
+
+/// Root only: mounts a tmpfs of `size` at `dir`; unmounted on drop.
+struct Tmpfs(std::path::PathBuf);
+
+impl Tmpfs {
+    fn mount(dir: &Path, size: &str) -> Option<Self> {
+        std::fs::create_dir_all(dir).expect("mount point");
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| Self(dir.to_owned()))
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A full disk under the replay checkpoint: the checkpoint call fails with a clear error
+/// (ENOSPC named), the previous checkpoint stays byte for byte, no temporary file is left,
+/// the server keeps serving. Then a corrupted checkpoint: the server refuses to start, naming
+/// the file and the problem, and leaves the file as it was. A corrupt learner checkpoint
+/// likewise stops the learner with the file named. Lost: nothing already checkpointed.
+#[test]
+fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let ck = d.join("ckdisk");
+    // 1 MiB: room for one checkpoint of 500 transitions (~183 KB) and not for 4000 (~1.5 MB).
+    let Some(_tmpfs) = Tmpfs::mount(&ck, "1m") else {
+        panic!("mounting a tmpfs needs root (CI runs as root); run this test as root");
+    };
+    let run = run_name("fkd");
+    let args = with(
+        with(
+            replay_args(d, &run, 1),
+            "--checkpoint-dir",
+            &ck.display().to_string(),
+        ),
+        "--checkpoint-on-exit",
+        "false",
+    );
+    let mut replay = Proc::spawn("replay-server", &args, d, "replay");
+    let addr = wait_addr(&d.join("replay.addr"), &mut replay);
+    let rt = rt();
+    rt.block_on(async {
+        let mut c = ReplayClient::connect(format!("http://{addr}"))
+            .await
+            .expect("connect")
+            .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
+        insert(&mut c, 2, 0).await;
+        let first = c
+            .checkpoint(CheckpointRequest {})
+            .await
+            .expect("first checkpoint fits")
+            .into_inner();
+        assert_eq!(first.transitions, 500);
+        let file = ck.join("replay.bin");
+        let good = std::fs::read(&file).expect("checkpoint file");
+        insert(&mut c, 14, 2).await;
+        let err = c
+            .checkpoint(CheckpointRequest {})
+            .await
+            .expect_err("the disk is full");
+        assert!(
+            err.message().contains("No space left") || err.message().contains("space"),
+            "the error does not say the disk is full: {err:?}"
+        );
+        assert_eq!(
+            std::fs::read(&file).expect("previous checkpoint"),
+            good,
+            "the previous checkpoint changed"
+        );
+        let leftovers: Vec<_> = std::fs::read_dir(&ck)
+            .expect("dir")
+            .map(|e| e.expect("entry").file_name())
+            .collect();
+        assert_eq!(leftovers, vec![std::ffi::OsString::from("replay.bin")]);
+        let s = stats(&addr).await.expect("still serving");
+        assert_eq!(get(&s, "checkpoint_failures_total"), 1.0);
+        assert_eq!(get(&s, "buffer_size"), 4000.0);
+    });
+    assert!(replay.terminate());
+
+    // Corrupt one byte in the middle of the (good) checkpoint, on a normal disk.
+    let ck2 = d.join("ckcorrupt");
+    std::fs::create_dir_all(&ck2).expect("dir");
+    let mut bytes = std::fs::read(ck.join("replay.bin")).expect("good checkpoint");
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x5A;
+    std::fs::write(ck2.join("replay.bin"), &bytes).expect("write corrupt");
+    let args = with(args, "--checkpoint-dir", &ck2.display().to_string());
+    restart_addr_file(d, "replay.addr");
+    let mut bad = Proc::spawn("replay-server", &args, d, "replay-corrupt");
+    let status = loop {
+        if let Some(s) = bad.child.as_mut().expect("child").try_wait().expect("wait") {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(
+        !status.success(),
+        "a corrupt checkpoint must stop the server"
+    );
+    let log = std::fs::read_to_string(&bad.log).expect("log");
+    assert!(
+        log.contains("replay.bin") && (log.contains("CRC") || log.contains("corrupt")),
+        "the error does not name the file and the problem:\n{log}"
+    );
+    assert_eq!(
+        std::fs::read(ck2.join("replay.bin")).expect("file"),
+        bytes,
+        "the corrupt file was touched"
+    );
+
+    // A corrupt learner checkpoint: the learner refuses to start and names the file.
+    let cfg = write_config(d, 1);
+    let lck = d.join("run/learner");
+    std::fs::create_dir_all(&lck).expect("dir");
+    std::fs::write(
+        lck.join("learner.json"),
+        r#"{"policy_version":3,"updates":30,"batches":30}"#,
+    )
+    .expect("learner.json");
+    std::fs::write(lck.join("agent.json"), "{ not json").expect("agent.json");
+    let mut l = Proc::spawn(
+        "learner",
+        &learner_args(d, &cfg, &run, "127.0.0.1:1", 1),
+        d,
+        "learner-corrupt",
+    );
+    let status = loop {
+        if let Some(s) = l.child.as_mut().expect("child").try_wait().expect("wait") {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(!status.success());
+    let log = std::fs::read_to_string(&l.log).expect("log");
+    assert!(
+        log.contains("agent.json"),
+        "the learner's error does not name the file:\n{log}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(lck.join("agent.json")).expect("kept"),
+        "{ not json"
+    );
+}

@@ -1,0 +1,48 @@
+//! The crate's error.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// Why an operational setting could not be applied.
+#[derive(Debug, thiserror::Error)]
+pub enum OpsError {
+    /// A file named by a flag or variable could not be read.
+    #[error("{what} {}: {source}", path.display())]
+    Read {
+        /// What the file is (e.g. `--tls-cert`).
+        what: String,
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A setting is present but unusable; the message names it.
+    #[error("{0}")]
+    Invalid(String),
+    /// TLS could not be set up from the given PEM files.
+    #[error("TLS: {what}: {reason}")]
+    Tls {
+        /// Which side and files.
+        what: String,
+        /// tonic's / rustls' error.
+        reason: String,
+    },
+    /// A side listener could not be bound.
+    #[error("binding {flag} {addr}: {source}")]
+    Bind {
+        /// The flag that asked for it.
+        flag: &'static str,
+        /// The address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A server address is not a valid URI.
+    #[error("invalid server address `{addr}`: {reason}")]
+    InvalidAddress {
+        /// The address given.
+        addr: String,
+        /// The parser's error.
+        reason: String,
+    },
+}

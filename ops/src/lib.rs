@@ -1,0 +1,164 @@
+//! `acrnav-ops`: what every acrnav server (replay-server, learner, actor-worker) and client
+//! shares to run on a cluster network.
+//!
+//! - **Access control** ([`security`]): TLS (rustls) on every gRPC endpoint when a certificate
+//!   and key are configured, the CA that clients trust, and a shared token (from a file or the
+//!   environment, never a flag value) that the data-plane RPCs require: `Replay/*` (insert,
+//!   sample, checkpoint, info) and `Policy/*` (weights, reports). Monitoring
+//!   (`acrnav.v1.Monitor`, reflection) is readable without it unless `--protect-monitoring`;
+//!   `grpc.health.v1` always is. A missing or wrong token gets `UNAUTHENTICATED` before the
+//!   request reaches the service, so it changes nothing.
+//! - **Clients** ([`client`]): endpoints with connect timeouts, HTTP/2 keep-alive (a dead peer
+//!   is noticed within [`client::KEEPALIVE_TIMEOUT`] instead of a hang), wide flow-control
+//!   windows, and connection with exponential backoff.
+//! - **Metrics** ([`metrics`]): the component's `Monitor/GetStats` rendered in the Prometheus
+//!   text format on `GET /metrics` of a plain HTTP listener (`--metrics-listen`).
+//! - **Health for probes**: kubelet's native gRPC probes cannot speak TLS, so `--health-listen`
+//!   serves `grpc.health.v1` alone, in plaintext, sharing the main server's serving status.
+//!
+//! # Layout
+//! - [`OpsArgs`]: the flags every binary flattens in; [`Ops`]: them, resolved and bound.
+//! - [`security`]: [`Security`], [`security::AuthLayer`], [`security::TokenInterceptor`].
+//! - [`client`]: [`client::endpoint`], [`client::connect_with_backoff`].
+//! - [`metrics`]: [`metrics::render`], [`metrics::serve`].
+//! - [`certs`]: a private CA and server certificate ([`certs::generate`], `acrnav certs`).
+//! - [`error`]: [`OpsError`].
+
+pub mod certs;
+pub mod client;
+pub mod error;
+pub mod metrics;
+pub mod security;
+
+use std::net::SocketAddr;
+
+use acrnav_proto::v1::monitor_server::Monitor;
+use tokio::net::TcpListener;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+use tonic_health::pb::health_server::{Health, HealthServer};
+use tracing::info;
+
+pub use error::OpsError;
+pub use security::{AuthChannel, Security, SecurityArgs};
+
+/// The operational flags of every acrnav server: access control, metrics and probe listeners.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct OpsArgs {
+    /// TLS and token settings.
+    #[command(flatten)]
+    pub security: SecurityArgs,
+    /// Serve Prometheus metrics (plain HTTP, `GET /metrics`) on this address.
+    #[arg(long, value_name = "ADDR")]
+    pub metrics_listen: Option<SocketAddr>,
+    /// Serve `grpc.health.v1` alone, in plaintext and without a token, on this address (for
+    /// kubelet's gRPC probes, which cannot speak TLS).
+    #[arg(long, value_name = "ADDR")]
+    pub health_listen: Option<SocketAddr>,
+}
+
+/// [`OpsArgs`] resolved: the security settings loaded and the side listeners bound.
+#[derive(Debug, Default)]
+pub struct Ops {
+    /// TLS and token.
+    pub security: Security,
+    metrics: Option<TcpListener>,
+    health: Option<TcpListener>,
+}
+
+impl Ops {
+    /// Loads the security settings (files, `ACRNAV_TOKEN`, `ACRNAV_TOKEN_FILE`) and binds the
+    /// metrics and health listeners.
+    pub async fn bind(args: &OpsArgs) -> Result<Self, OpsError> {
+        let security = Security::from_args(&args.security)?;
+        let metrics = bind_opt(args.metrics_listen, "--metrics-listen").await?;
+        let health = bind_opt(args.health_listen, "--health-listen").await?;
+        Ok(Self {
+            security,
+            metrics,
+            health,
+        })
+    }
+
+    /// Ops with these settings and already bound listeners (tests bind port 0).
+    pub fn new(
+        security: Security,
+        metrics: Option<TcpListener>,
+        health: Option<TcpListener>,
+    ) -> Self {
+        Self {
+            security,
+            metrics,
+            health,
+        }
+    }
+
+    /// The metrics listener's address, when one is bound.
+    pub fn metrics_addr(&self) -> Option<SocketAddr> {
+        self.metrics.as_ref().and_then(|l| l.local_addr().ok())
+    }
+
+    /// The plaintext health listener's address, when one is bound.
+    pub fn health_addr(&self) -> Option<SocketAddr> {
+        self.health.as_ref().and_then(|l| l.local_addr().ok())
+    }
+
+    /// Starts the metrics endpoint (rendering `monitor`'s stats) and the plaintext health
+    /// server (sharing `health`'s statuses) on their listeners, if bound, until `stop`.
+    pub fn spawn_side_servers<M, H>(
+        &mut self,
+        monitor: M,
+        health: HealthServer<H>,
+        stop: &CancellationToken,
+    ) -> Vec<JoinHandle<()>>
+    where
+        M: Monitor,
+        H: Health,
+    {
+        let mut tasks = Vec::new();
+        if let Some(listener) = self.metrics.take() {
+            if let Ok(addr) = listener.local_addr() {
+                info!(%addr, "serving Prometheus metrics on /metrics");
+            }
+            let rejected = self.security.rejected_counter();
+            tasks.push(tokio::spawn(metrics::serve(
+                listener,
+                monitor,
+                rejected,
+                stop.clone(),
+            )));
+        }
+        if let Some(listener) = self.health.take() {
+            if let Ok(addr) = listener.local_addr() {
+                info!(%addr, "serving plaintext grpc.health.v1 for probes");
+            }
+            let stop = stop.clone();
+            tasks.push(tokio::spawn(async move {
+                let served = tonic::transport::Server::builder()
+                    .add_service(health)
+                    .serve_with_incoming_shutdown(
+                        tokio_stream::wrappers::TcpListenerStream::new(listener),
+                        stop.cancelled_owned(),
+                    )
+                    .await;
+                if let Err(e) = served {
+                    tracing::warn!(error = %e, "health server failed");
+                }
+            }));
+        }
+        tasks
+    }
+}
+
+async fn bind_opt(
+    addr: Option<SocketAddr>,
+    flag: &'static str,
+) -> Result<Option<TcpListener>, OpsError> {
+    let Some(addr) = addr else {
+        return Ok(None);
+    };
+    TcpListener::bind(addr)
+        .await
+        .map(Some)
+        .map_err(|source| OpsError::Bind { flag, addr, source })
+}

@@ -1,0 +1,264 @@
+//! Prometheus metrics: a component's `Monitor/GetStats` in the text exposition format
+//! (version 0.0.4), served on `GET /metrics` of a plain HTTP/1.1 listener.
+//!
+//! Mapping, with prefix `acrnav_`: every counter (its name ends in `_total`) becomes a
+//! `counter`, every gauge a `gauge`, each with labels `component` and `instance`;
+//! `acrnav_uptime_seconds`; the string labels become one `acrnav_info` gauge of value 1;
+//! each actor gives `acrnav_actor_policy_lag`, `acrnav_actor_policy_version`,
+//! `acrnav_actor_transitions_total`, `acrnav_actor_episodes_total` and
+//! `acrnav_actor_seconds_since_seen` with an `actor` label; `acrnav_auth_rejected_total`
+//! counts requests refused for a missing or wrong token.
+
+use std::convert::Infallible;
+use std::fmt::Write as _;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use acrnav_proto::v1::monitor_server::Monitor;
+use acrnav_proto::v1::{Stats, StatsRequest};
+use bytes::Bytes;
+use http_body_util::Full;
+use hyper::server::conn::http1;
+use hyper_util::rt::TokioIo;
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+use tracing::debug;
+
+/// The `Content-Type` of [`render`]'s output.
+pub const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
+
+/// `stats` in the Prometheus text format (see the module docs for the names).
+pub fn render(stats: &Stats, auth_rejected: u64) -> String {
+    let mut out = String::new();
+    let base = format!(
+        "component=\"{}\",instance=\"{}\"",
+        escape(&stats.component),
+        escape(&stats.instance)
+    );
+    let mut counters: Vec<_> = stats.counters.iter().collect();
+    counters.sort_by(|a, b| a.0.cmp(b.0));
+    for (name, v) in counters {
+        sample(&mut out, &metric_name(name), "counter", &base, *v);
+    }
+    let mut gauges: Vec<_> = stats.gauges.iter().collect();
+    gauges.sort_by(|a, b| a.0.cmp(b.0));
+    for (name, v) in gauges {
+        sample(&mut out, &metric_name(name), "gauge", &base, *v);
+    }
+    sample(
+        &mut out,
+        "acrnav_uptime_seconds",
+        "gauge",
+        &base,
+        stats.uptime_s,
+    );
+    sample(
+        &mut out,
+        "acrnav_auth_rejected_total",
+        "counter",
+        &base,
+        auth_rejected as f64,
+    );
+    let mut info = base.clone();
+    let mut labels: Vec<_> = stats.labels.iter().collect();
+    labels.sort_by(|a, b| a.0.cmp(b.0));
+    for (k, v) in labels {
+        let key = label_name(k);
+        if key == "component" || key == "instance" {
+            continue;
+        }
+        let _ = write!(info, ",{key}=\"{}\"", escape(v));
+    }
+    sample(&mut out, "acrnav_info", "gauge", &info, 1.0);
+    let per_actor: [(&str, &str, fn(&acrnav_proto::v1::ActorStatus) -> f64); 5] = [
+        ("acrnav_actor_policy_lag", "gauge", |a| a.policy_lag as f64),
+        ("acrnav_actor_policy_version", "gauge", |a| {
+            a.policy_version as f64
+        }),
+        ("acrnav_actor_transitions_total", "counter", |a| {
+            a.transitions as f64
+        }),
+        ("acrnav_actor_episodes_total", "counter", |a| {
+            a.episodes as f64
+        }),
+        ("acrnav_actor_seconds_since_seen", "gauge", |a| {
+            a.seconds_since_seen
+        }),
+    ];
+    if !stats.actors.is_empty() {
+        for (name, kind, get) in per_actor {
+            let _ = writeln!(out, "# TYPE {name} {kind}");
+            for a in &stats.actors {
+                let _ = writeln!(
+                    out,
+                    "{name}{{{base},actor=\"{}\"}} {}",
+                    escape(&a.actor_id),
+                    number(get(a))
+                );
+            }
+        }
+    }
+    out
+}
+
+fn sample(out: &mut String, name: &str, kind: &str, labels: &str, v: f64) {
+    let _ = writeln!(out, "# TYPE {name} {kind}");
+    let _ = writeln!(out, "{name}{{{labels}}} {}", number(v));
+}
+
+fn number(v: f64) -> String {
+    if v.is_nan() {
+        "NaN".into()
+    } else if v.is_infinite() {
+        if v > 0.0 {
+            "+Inf".into()
+        } else {
+            "-Inf".into()
+        }
+    } else {
+        format!("{v}")
+    }
+}
+
+/// `acrnav_` + the name with every character outside `[a-zA-Z0-9_]` as `_`.
+fn metric_name(name: &str) -> String {
+    format!("acrnav_{}", label_name(name))
+}
+
+fn label_name(name: &str) -> String {
+    let mut s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.starts_with(|c: char| c.is_ascii_digit()) {
+        s.insert(0, '_');
+    }
+    s
+}
+
+fn escape(v: &str) -> String {
+    v.replace('\\', "\\\\")
+        .replace('"', "\\\"")
+        .replace('\n', "\\n")
+}
+
+/// Serves `GET /metrics` (anything else: 404) on `listener` until `stop`.
+pub async fn serve<M: Monitor>(
+    listener: TcpListener,
+    monitor: M,
+    auth_rejected: Arc<AtomicU64>,
+    stop: CancellationToken,
+) {
+    let monitor = Arc::new(monitor);
+    loop {
+        let (stream, peer) = tokio::select! {
+            r = listener.accept() => match r {
+                Ok(x) => x,
+                Err(e) => {
+                    debug!(error = %e, "metrics accept failed");
+                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                    continue;
+                }
+            },
+            () = stop.cancelled() => return,
+        };
+        let monitor = Arc::clone(&monitor);
+        let rejected = Arc::clone(&auth_rejected);
+        let stop = stop.clone();
+        tokio::spawn(async move {
+            let service = hyper::service::service_fn(move |req| {
+                let monitor = Arc::clone(&monitor);
+                let rejected = Arc::clone(&rejected);
+                async move { Ok::<_, Infallible>(respond(&*monitor, &req, &rejected).await) }
+            });
+            let conn = http1::Builder::new().serve_connection(TokioIo::new(stream), service);
+            tokio::select! {
+                r = conn => if let Err(e) = r { debug!(%peer, error = %e, "metrics connection"); },
+                () = stop.cancelled() => {}
+            }
+        });
+    }
+}
+
+async fn respond<M: Monitor, B>(
+    monitor: &M,
+    req: &http::Request<B>,
+    rejected: &AtomicU64,
+) -> http::Response<Full<Bytes>> {
+    let reply = |code: u16, ctype: &str, body: String| {
+        http::Response::builder()
+            .status(code)
+            .header(http::header::CONTENT_TYPE, ctype)
+            .body(Full::new(Bytes::from(body)))
+            .expect("static response parts")
+    };
+    if req.method() != http::Method::GET || req.uri().path() != "/metrics" {
+        return reply(
+            404,
+            "text/plain",
+            "not found: the metrics are at GET /metrics\n".into(),
+        );
+    }
+    match monitor
+        .get_stats(tonic::Request::new(StatsRequest {}))
+        .await
+    {
+        Ok(stats) => reply(
+            200,
+            CONTENT_TYPE,
+            render(stats.get_ref(), rejected.load(Ordering::Relaxed)),
+        ),
+        Err(status) => reply(
+            500,
+            "text/plain",
+            format!("stats unavailable: {}\n", status.message()),
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_counters_gauges_labels_actors() {
+        let mut s = Stats {
+            component: "replay-server".into(),
+            instance: "r\"0".into(),
+            uptime_s: 2.5,
+            ..Stats::default()
+        };
+        s.counters.insert("inserted_total".into(), 10.0);
+        s.gauges.insert("buffer_fill_ratio".into(), 0.5);
+        s.gauges.insert("weird-name".into(), f64::NAN);
+        s.labels.insert("shm".into(), "off".into());
+        s.actors.push(acrnav_proto::v1::ActorStatus {
+            actor_id: "actor-1".into(),
+            policy_lag: 3,
+            ..Default::default()
+        });
+        let text = render(&s, 7);
+        let l = "component=\"replay-server\",instance=\"r\\\"0\"";
+        for line in [
+            "# TYPE acrnav_inserted_total counter".to_owned(),
+            format!("acrnav_inserted_total{{{l}}} 10"),
+            format!("acrnav_buffer_fill_ratio{{{l}}} 0.5"),
+            format!("acrnav_weird_name{{{l}}} NaN"),
+            format!("acrnav_auth_rejected_total{{{l}}} 7"),
+            format!("acrnav_info{{{l},shm=\"off\"}} 1"),
+            format!("acrnav_actor_policy_lag{{{l},actor=\"actor-1\"}} 3"),
+            format!("acrnav_uptime_seconds{{{l}}} 2.5"),
+        ] {
+            assert!(
+                text.lines().any(|x| x == line),
+                "missing `{line}` in\n{text}"
+            );
+        }
+    }
+}
