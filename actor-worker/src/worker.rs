@@ -258,7 +258,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
             .add_service(reflection)
             .add_service(MonitorServer::new(monitor))
             .serve_with_incoming_shutdown(
-                tokio_stream::wrappers::TcpListenerStream::new(listener),
+                acrnav_ops::incoming(listener),
                 wait_flag(server_stop),
             ),
     );

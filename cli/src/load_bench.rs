@@ -247,7 +247,11 @@ async fn connect(addr: &str) -> Result<Channel> {
 async fn get_stats(client: &mut MonitorClient<Channel>) -> Option<Stats> {
     let mut req = tonic::Request::new(StatsRequest {});
     req.set_timeout(Duration::from_secs(2));
-    client.get_stats(req).await.ok().map(tonic::Response::into_inner)
+    client
+        .get_stats(req)
+        .await
+        .ok()
+        .map(tonic::Response::into_inner)
 }
 
 fn stat(s: Option<&Stats>, key: &str) -> Option<f64> {
@@ -255,7 +259,13 @@ fn stat(s: Option<&Stats>, key: &str) -> Option<f64> {
 }
 
 /// `n` random batches of `batch` valid transitions (finite values, at most one flag set).
-fn batch_pool(n: usize, batch: usize, obs_dim: usize, act_dim: usize, seed: u64) -> Vec<TransitionBatch> {
+fn batch_pool(
+    n: usize,
+    batch: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+) -> Vec<TransitionBatch> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..n)
         .map(|_| {
@@ -267,7 +277,9 @@ fn batch_pool(n: usize, batch: usize, obs_dim: usize, act_dim: usize, seed: u64)
                 actions: (0..batch * act_dim)
                     .map(|_| rng.random_range(-1.0f32..1.0))
                     .collect(),
-                rewards: (0..batch).map(|_| rng.random_range(-25.0f32..25.0)).collect(),
+                rewards: (0..batch)
+                    .map(|_| rng.random_range(-25.0f32..25.0))
+                    .collect(),
                 next_obs: (0..batch * obs_dim).map(|_| rng.random::<f32>()).collect(),
                 terminated: Vec::with_capacity(batch),
                 truncated: Vec::with_capacity(batch),
@@ -344,11 +356,20 @@ async fn inserter(
             bail!("inserter {index}: an ack (seq {}) for no batch", ack.seq);
         };
         if ack.seq != sent_seq {
-            bail!("inserter {index}: ack for seq {} while {sent_seq} was the oldest in flight", ack.seq);
+            bail!(
+                "inserter {index}: ack for seq {} while {sent_seq} was the oldest in flight",
+                ack.seq
+            );
         }
         acked.fetch_add(u64::from(ack.accepted), Ordering::Relaxed);
-        let lat_us = now.duration_since(sent).as_micros().min(u128::from(u32::MAX)) as u32;
-        let at_ms = now.duration_since(started).as_millis().min(u128::from(u32::MAX)) as u32;
+        let lat_us = now
+            .duration_since(sent)
+            .as_micros()
+            .min(u128::from(u32::MAX)) as u32;
+        let at_ms = now
+            .duration_since(started)
+            .as_millis()
+            .min(u128::from(u32::MAX)) as u32;
         latencies.push((at_ms, lat_us));
         if stop.load(Ordering::Relaxed) {
             // No more batches: close our half and drain the acks of those in flight.
@@ -397,7 +418,11 @@ fn quantile(sorted: &[u32], p: f64) -> f64 {
 fn rate(samples: &[Sample], from: f64, f: impl Fn(&Sample) -> Option<f64>) -> Option<f64> {
     let a = samples.iter().find(|s| s.t >= from && f(s).is_some())?;
     let b = samples.iter().rev().find(|s| f(s).is_some())?;
-    (b.t > a.t).then(|| (f(b)? - f(a)?) / (b.t - a.t))
+    if b.t > a.t {
+        Some((f(b)? - f(a)?) / (b.t - a.t))
+    } else {
+        None
+    }
 }
 
 fn mib(kib: Option<u64>) -> String {
@@ -414,7 +439,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
     if args.inserters == 0 || args.batch == 0 || args.window == 0 {
         bail!("--inserters, --batch and --window must be at least 1");
     }
-    if !(args.seconds > 0.0) {
+    if args.seconds.is_nan() || args.seconds <= 0.0 {
         bail!("--seconds must be positive");
     }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
@@ -541,7 +566,10 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
         let t = Instant::now();
         let s = stop(p, Duration::from_secs(60));
         let how = match s {
-            Some(s) if s.success() => format!("exited cleanly {:.1} s after SIGTERM", t.elapsed().as_secs_f64()),
+            Some(s) if s.success() => format!(
+                "exited cleanly {:.1} s after SIGTERM",
+                t.elapsed().as_secs_f64()
+            ),
             Some(s) => format!("{s} (see {})", p.log.display()),
             None => "could not be waited for".into(),
         };
@@ -628,7 +656,15 @@ async fn measure(
         None => None,
     };
     let pools: Vec<Vec<TransitionBatch>> = (0..args.inserters)
-        .map(|i| batch_pool(8, args.batch, obs_dim, act_dim, args.seed.wrapping_add(i as u64)))
+        .map(|i| {
+            batch_pool(
+                8,
+                args.batch,
+                obs_dim,
+                act_dim,
+                args.seed.wrapping_add(i as u64),
+            )
+        })
         .collect();
     let wire_bytes_per_batch = {
         let mut b = pools[0][0].clone();
@@ -863,7 +899,10 @@ impl Report<'_> {
             buffer_end: s.iter().rev().find_map(|x| x.buffer_size),
             full_at: s
                 .iter()
-                .find(|x| x.buffer_size.is_some_and(|b| b >= self.args.capacity as f64))
+                .find(|x| {
+                    x.buffer_size
+                        .is_some_and(|b| b >= self.args.capacity as f64)
+                })
                 .map(|x| x.t),
             cpu: [
                 cpu_rate(|x| x.replay_cpu_s),
@@ -900,7 +939,11 @@ impl Report<'_> {
         let bpt = self.bytes_per_transition();
         let wire = self.wire_bytes_per_transition();
         let cores = std::thread::available_parallelism().map_or(0, usize::from);
-        let profile = if cfg!(debug_assertions) { "debug" } else { "release" };
+        let profile = if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        };
         let mut md = String::new();
         writeln!(md, "# Replay-server load benchmark\n")?;
         writeln!(md, "Command: `{}`\n", self.command)?;
@@ -929,7 +972,9 @@ impl Report<'_> {
                 " (no learner)".into()
             },
             a.inserters,
-            std::thread::available_parallelism().map_or(2, usize::from).max(2),
+            std::thread::available_parallelism()
+                .map_or(2, usize::from)
+                .max(2),
             a.window,
             a.batch,
             self.obs_dim,
@@ -941,12 +986,32 @@ impl Report<'_> {
             ("inserters (connections, streams)", a.inserters.to_string()),
             ("transitions per batch", a.batch.to_string()),
             ("batches in flight per stream", a.window.to_string()),
-            ("load duration", format!("{:.1} s{}", m.load_s, if m.interrupted { " (interrupted)" } else { "" })),
+            (
+                "load duration",
+                format!(
+                    "{:.1} s{}",
+                    m.load_s,
+                    if m.interrupted { " (interrupted)" } else { "" }
+                ),
+            ),
             ("warm-up left out", format!("{} s", a.warmup)),
             ("replay capacity", format!("{} transitions", a.capacity)),
-            ("storage per transition (replay `Info`)", format!("{bpt:.0} B")),
-            ("protobuf bytes per batch (one transition)", format!("{} ({wire:.1}) B", m.wire_bytes_per_batch)),
-            ("learner", if a.learner { format!("on ({})", self.cfg.algo.display()) } else { "off".into() }),
+            (
+                "storage per transition (replay `Info`)",
+                format!("{bpt:.0} B"),
+            ),
+            (
+                "protobuf bytes per batch (one transition)",
+                format!("{} ({wire:.1}) B", m.wire_bytes_per_batch),
+            ),
+            (
+                "learner",
+                if a.learner {
+                    format!("on ({})", self.cfg.algo.display())
+                } else {
+                    "off".into()
+                },
+            ),
             ("build profile", profile.into()),
         ] {
             writeln!(md, "| {k} | {v} |")?;
@@ -956,25 +1021,110 @@ impl Report<'_> {
         let mbs = |t: Option<f64>, b: f64| opt(t.map(|t| t * b / 1e6), 1);
         let ms = |us: f64| opt(Some(us / 1e3), 2);
         let rows: Vec<(String, String)> = vec![
-            ("transitions inserted (acknowledged)".into(), format!("{}", sum.acked)),
-            ("insert throughput, mean over the whole run".into(), format!("{:.0} transitions/s", sum.mean_all)),
-            (format!("insert throughput, mean after {} s", a.warmup), format!("**{} transitions/s** ({} batches/s)", opt(sum.mean_after, 0), opt(sum.mean_after.map(|t| t / a.batch as f64), 0))),
-            ("insert throughput, MB/s after the warm-up".into(), format!("{} MB/s stored ({bpt:.0} B/transition), {} MB/s of protobuf", mbs(sum.mean_after, bpt), mbs(sum.mean_after, wire))),
-            ("insert throughput, per-second min / max after the warm-up".into(), format!("{} / {} transitions/s", opt(sum.min_s, 0), opt(sum.max_s, 0))),
-            (format!("insert-batch latency p50 / p90 / p99 / p99.9 / max (ms; {} batches after the warm-up)", sum.batches_after), format!("{} / {} / **{}** / {} / {}", ms(sum.lat[0]), ms(sum.lat[1]), ms(sum.lat[2]), ms(sum.lat[3]), ms(sum.lat[4]))),
-            ("insert-batch latency mean (ms); max including the warm-up".into(), format!("{}; {}", ms(sum.lat_mean_us), ms(sum.lat_all_max_us))),
-            ("sampled by the learner during the load".into(), format!("{} transitions/s", opt(sum.sampled_per_s, 0))),
-            ("learner updates during the load".into(), match (a.learner, sum.updates_per_s) {
-                (false, _) => "- (no learner)".into(),
-                (true, u) => format!("**{} updates/s** (first update at {} s)", opt(u, 1), opt(sum.first_update_t, 0)),
-            }),
-            ("buffer fill at the end".into(), match sum.buffer_end {
-                Some(b) => format!("{b:.0} / {} ({:.1} %){}", a.capacity, 100.0 * b / a.capacity as f64, sum.full_at.map_or_else(String::new, |t| format!(", full after {t:.0} s"))),
-                None => "-".into(),
-            }),
-            ("replay-server RSS peak (`VmHWM`)".into(), format!("**{} MiB** (buffer columns: capacity x {bpt:.0} B = {:.1} MiB)", mib(self.replay_hwm_kib), a.capacity as f64 * bpt / (1 << 20) as f64)),
-            ("learner RSS peak (`VmHWM`)".into(), if a.learner { format!("**{} MiB**", mib(self.learner_hwm_kib)) } else { "-".into() }),
-            ("CPU used after the warm-up (cores): replay-server / learner / benchmark client".into(), format!("{} / {} / {}", opt(sum.cpu[0], 2), opt(sum.cpu[1], 2), opt(sum.cpu[2], 2))),
+            (
+                "transitions inserted (acknowledged)".into(),
+                format!("{}", sum.acked),
+            ),
+            (
+                "insert throughput, mean over the whole run".into(),
+                format!("{:.0} transitions/s", sum.mean_all),
+            ),
+            (
+                format!("insert throughput, mean after {} s", a.warmup),
+                format!(
+                    "**{} transitions/s** ({} batches/s)",
+                    opt(sum.mean_after, 0),
+                    opt(sum.mean_after.map(|t| t / a.batch as f64), 0)
+                ),
+            ),
+            (
+                "insert throughput, MB/s after the warm-up".into(),
+                format!(
+                    "{} MB/s stored ({bpt:.0} B/transition), {} MB/s of protobuf",
+                    mbs(sum.mean_after, bpt),
+                    mbs(sum.mean_after, wire)
+                ),
+            ),
+            (
+                "insert throughput, per-second min / max after the warm-up".into(),
+                format!(
+                    "{} / {} transitions/s",
+                    opt(sum.min_s, 0),
+                    opt(sum.max_s, 0)
+                ),
+            ),
+            (
+                format!(
+                    "insert-batch latency p50 / p90 / p99 / p99.9 / max (ms; {} batches after the warm-up)",
+                    sum.batches_after
+                ),
+                format!(
+                    "{} / {} / **{}** / {} / {}",
+                    ms(sum.lat[0]),
+                    ms(sum.lat[1]),
+                    ms(sum.lat[2]),
+                    ms(sum.lat[3]),
+                    ms(sum.lat[4])
+                ),
+            ),
+            (
+                "insert-batch latency mean (ms); max including the warm-up".into(),
+                format!("{}; {}", ms(sum.lat_mean_us), ms(sum.lat_all_max_us)),
+            ),
+            (
+                "sampled by the learner during the load".into(),
+                format!("{} transitions/s", opt(sum.sampled_per_s, 0)),
+            ),
+            (
+                "learner updates during the load".into(),
+                match (a.learner, sum.updates_per_s) {
+                    (false, _) => "- (no learner)".into(),
+                    (true, u) => format!(
+                        "**{} updates/s** (first update at {} s)",
+                        opt(u, 1),
+                        opt(sum.first_update_t, 0)
+                    ),
+                },
+            ),
+            (
+                "buffer fill at the end".into(),
+                match sum.buffer_end {
+                    Some(b) => format!(
+                        "{b:.0} / {} ({:.1} %){}",
+                        a.capacity,
+                        100.0 * b / a.capacity as f64,
+                        sum.full_at
+                            .map_or_else(String::new, |t| format!(", full after {t:.0} s"))
+                    ),
+                    None => "-".into(),
+                },
+            ),
+            (
+                "replay-server RSS peak (`VmHWM`)".into(),
+                format!(
+                    "**{} MiB** (buffer columns: capacity x {bpt:.0} B = {:.1} MiB)",
+                    mib(self.replay_hwm_kib),
+                    a.capacity as f64 * bpt / (1 << 20) as f64
+                ),
+            ),
+            (
+                "learner RSS peak (`VmHWM`)".into(),
+                if a.learner {
+                    format!("**{} MiB**", mib(self.learner_hwm_kib))
+                } else {
+                    "-".into()
+                },
+            ),
+            (
+                "CPU used after the warm-up (cores): replay-server / learner / benchmark client"
+                    .into(),
+                format!(
+                    "{} / {} / {}",
+                    opt(sum.cpu[0], 2),
+                    opt(sum.cpu[1], 2),
+                    opt(sum.cpu[2], 2)
+                ),
+            ),
         ];
         for (k, v) in rows {
             writeln!(md, "| {k} | {v} |")?;
@@ -1019,7 +1169,10 @@ impl Report<'_> {
                 x.t,
                 x.acked,
                 opt(x.buffer_size, 0),
-                x.buffer_size.map_or_else(|| "-".into(), |b| format!("{:.0} %", 100.0 * b / a.capacity as f64)),
+                x.buffer_size.map_or_else(
+                    || "-".into(),
+                    |b| format!("{:.0} %", 100.0 * b / a.capacity as f64)
+                ),
                 mib(x.replay_rss_kib),
                 mib(x.learner_rss_kib),
                 opt(d(|x| Some(x.acked as f64)), 0),
@@ -1065,9 +1218,16 @@ impl Report<'_> {
         );
         let rss_mib = |x: &Sample| x.replay_rss_kib.map(|k| k as f64 / 1024.0);
         let first = s.iter().find_map(|x| Some((x.buffer_size?, rss_mib(x)?)));
-        let last = s.iter().rev().find_map(|x| Some((x.buffer_size?, rss_mib(x)?)));
+        let last = s
+            .iter()
+            .rev()
+            .find_map(|x| Some((x.buffer_size?, rss_mib(x)?)));
         if let Some(full_at) = sum.full_at {
-            let after: Vec<f64> = s.iter().filter(|x| x.t >= full_at).filter_map(rss_mib).collect();
+            let after: Vec<f64> = s
+                .iter()
+                .filter(|x| x.t >= full_at)
+                .filter_map(rss_mib)
+                .collect();
             let lo = after.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = after.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let _ = write!(
@@ -1077,7 +1237,11 @@ impl Report<'_> {
                 lo - cols_mib,
             );
         } else if let (Some((b0, r0)), Some((b1, r1))) = (first, last) {
-            let slope = if b1 > b0 { (r1 - r0) * f64::from(1 << 20) / (b1 - b0) } else { f64::NAN };
+            let slope = if b1 > b0 {
+                (r1 - r0) * f64::from(1 << 20) / (b1 - b0)
+            } else {
+                f64::NAN
+            };
             let _ = write!(
                 p,
                 "The buffer did not fill in this run ({:.1} % at the end); the replay-server's resident memory grew by {} B per stored transition (storage is {bpt:.0} B: the preallocated columns are zero pages until written), so at capacity it tends to capacity x {bpt:.0} B = {cols_mib:.0} MiB plus overhead and no further. ",
@@ -1091,16 +1255,26 @@ impl Report<'_> {
             a.window,
             (a.window * self.measured.wire_bytes_per_batch).div_ceil(1000)
         );
-        if let [r, l, c] = sum.cpu {
-            let _ = write!(
-                p,
-                "The cores were the limit: after the warm-up the replay-server used {} cores, the learner {} and the inserting client {} of the machine's {}.",
-                opt(r, 2),
-                opt(l, 2),
-                opt(c, 2),
-                std::thread::available_parallelism().map_or(0, usize::from)
-            );
-        }
+        let [r, l, c] = sum.cpu;
+        let cores = std::thread::available_parallelism().map_or(0, usize::from);
+        let used: f64 = sum.cpu.iter().flatten().sum();
+        let _ = write!(
+            p,
+            "{}: after the warm-up the replay-server used {} cores, the learner {} and the inserting client {} of the machine's {cores}{}.",
+            if used >= 0.9 * cores as f64 {
+                "The cores were the limit"
+            } else {
+                "CPU"
+            },
+            opt(r, 2),
+            opt(l, 2),
+            opt(c, 2),
+            if used >= 0.9 * cores as f64 {
+                " (the three processes compete for them, so the rates here are bound by CPU)"
+            } else {
+                ""
+            }
+        );
         p
     }
 

@@ -18,11 +18,12 @@
 //!
 //! # Layout
 //! - [`OpsArgs`]: the flags every binary flattens in; [`Ops`]: them, resolved and bound.
-//! - [`security`]: [`Security`], [`security::AuthLayer`], [`security::TokenInterceptor`].
-//! - [`client`]: [`client::endpoint`], [`client::connect_with_backoff`].
-//! - [`metrics`]: [`metrics::render`], [`metrics::serve`].
+//! - [`security`]: the settings, [`Security`], the server check, [`security::AuthLayer`], and
+//!   the client side, [`security::TokenInterceptor`].
+//! - [`client`]: endpoint settings, [`client::configure`], and [`client::connect_with_backoff`].
+//! - [`metrics`]: the text format, [`metrics::render`], and the endpoint, [`metrics::serve`].
 //! - [`certs`]: a private CA and server certificate ([`certs::generate`], `acrnav certs`).
-//! - [`error`]: [`OpsError`].
+//! - [`error`]: the crate's error, [`OpsError`].
 
 pub mod certs;
 pub mod client;
@@ -137,7 +138,7 @@ impl Ops {
                 let served = tonic::transport::Server::builder()
                     .add_service(health)
                     .serve_with_incoming_shutdown(
-                        tokio_stream::wrappers::TcpListenerStream::new(listener),
+                        incoming(listener),
                         stop.cancelled_owned(),
                     )
                     .await;
@@ -148,6 +149,13 @@ impl Ops {
         }
         tasks
     }
+}
+
+/// The accepted connections of `listener` with `TCP_NODELAY` set: tonic's builder option does
+/// not reach sockets of an incoming stream made by hand, and without it a small reply (e.g.
+/// `GetStats`) waits ~40 ms for the peer's delayed ACK (Nagle).
+pub fn incoming(listener: TcpListener) -> tonic::transport::server::TcpIncoming {
+    tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true))
 }
 
 async fn bind_opt(

@@ -27,6 +27,9 @@ use tracing::debug;
 /// The `Content-Type` of [`render`]'s output.
 pub const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
 
+/// One per-actor quantity.
+type ActorField = fn(&acrnav_proto::v1::ActorStatus) -> f64;
+
 /// `stats` in the Prometheus text format (see the module docs for the names).
 pub fn render(stats: &Stats, auth_rejected: u64) -> String {
     let mut out = String::new();
@@ -70,7 +73,7 @@ pub fn render(stats: &Stats, auth_rejected: u64) -> String {
         let _ = write!(info, ",{key}=\"{}\"", escape(v));
     }
     sample(&mut out, "acrnav_info", "gauge", &info, 1.0);
-    let per_actor: [(&str, &str, fn(&acrnav_proto::v1::ActorStatus) -> f64); 5] = [
+    let per_actor: [(&str, &str, ActorField); 5] = [
         ("acrnav_actor_policy_lag", "gauge", |a| a.policy_lag as f64),
         ("acrnav_actor_policy_version", "gauge", |a| {
             a.policy_version as f64

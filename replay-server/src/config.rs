@@ -28,6 +28,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+/// The longest duration a seconds setting may name (~31 years): beyond it `Duration` and
+/// `Instant` arithmetic would overflow.
+pub const MAX_SECONDS: f64 = 1e9;
+
 /// The checkpoint file inside [`CheckpointConfig::dir`].
 pub const CHECKPOINT_FILE: &str = "replay.bin";
 
@@ -320,8 +324,13 @@ impl ServerConfig {
                 ));
             }
         }
-        if !(self.shutdown_grace_s.is_finite() && self.shutdown_grace_s >= 0.0) {
-            return Err(invalid("shutdown_grace_s", "must be a finite number >= 0"));
+        if !(self.shutdown_grace_s.is_finite()
+            && (0.0..=MAX_SECONDS).contains(&self.shutdown_grace_s))
+        {
+            return Err(invalid(
+                "shutdown_grace_s",
+                "must be a number of seconds from 0 to 1e9",
+            ));
         }
         self.validate_rate_limiter()?;
         self.validate_shm()?;
@@ -351,10 +360,10 @@ impl ServerConfig {
                 "must be a finite number >= 0",
             ));
         }
-        if !(r.timeout_s.is_finite() && r.timeout_s > 0.0) {
+        if !(r.timeout_s.is_finite() && r.timeout_s > 0.0 && r.timeout_s <= MAX_SECONDS) {
             return Err(invalid(
                 "rate_limiter.timeout_s",
-                "must be a finite number > 0",
+                "must be a number of seconds > 0 and at most 1e9",
             ));
         }
         if r.block_inserts && r.samples_per_insert > 0.0 {
@@ -419,10 +428,10 @@ impl ServerConfig {
 
     fn validate_checkpoint(&self) -> Result<(), ConfigError> {
         let c = &self.checkpoint;
-        if !(c.every_s.is_finite() && c.every_s >= 0.0) {
+        if !(c.every_s.is_finite() && (0.0..=MAX_SECONDS).contains(&c.every_s)) {
             return Err(invalid(
                 "checkpoint.every_s",
-                "must be a finite number >= 0",
+                "must be a number of seconds from 0 to 1e9",
             ));
         }
         if c.dir.is_none() {

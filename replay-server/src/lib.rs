@@ -90,7 +90,6 @@ use acrnav_ops::Ops;
 use acrnav_proto::v1::monitor_server::MonitorServer;
 use acrnav_proto::v1::replay_server::ReplayServer;
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 use tonic_health::ServingStatus;
 use tracing::{info, warn};
 
@@ -223,7 +222,7 @@ async fn serve(
         .add_service(replay)
         .add_service(monitor)
         .serve_with_incoming_shutdown(
-            TcpListenerStream::new(listener),
+            acrnav_ops::incoming(listener),
             token.clone().cancelled_owned(),
         );
     let mut server = tokio::spawn(server);

@@ -48,23 +48,9 @@ impl Proc {
         log_dir: &Path,
         name: &str,
     ) -> Self {
-        let log_path = log_dir.join(format!("{name}.log"));
-        let log = std::fs::File::create(&log_path).expect("log file");
-        let child = Command::new(bin(bin_name))
-            .args(args)
-            .envs(envs.iter().copied())
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().expect("log"))
-            .stderr(log)
-            .env("OMP_NUM_THREADS", "1")
-            .env("RUST_LOG", "info")
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {bin_name}: {e}"));
-        Self {
-            name: name.to_owned(),
-            child: Some(child),
-            log: log_path,
-        }
+        let mut cmd = Command::new(bin(bin_name));
+        cmd.args(args).envs(envs.iter().copied());
+        Self::start(cmd, log_dir, name)
     }
 
     /// Runs `bin_name` inside the network namespace `netns` (`ip netns exec`, which execs it:
@@ -76,19 +62,23 @@ impl Proc {
         log_dir: &Path,
         name: &str,
     ) -> Self {
+        let mut cmd = Command::new("ip");
+        cmd.args(["netns", "exec", netns]).arg(bin(bin_name)).args(args);
+        Self::start(cmd, log_dir, name)
+    }
+
+    /// Starts `cmd` with its output in `<log_dir>/<name>.log`, one OpenMP thread, info logs.
+    fn start(mut cmd: Command, log_dir: &Path, name: &str) -> Self {
         let log_path = log_dir.join(format!("{name}.log"));
         let log = std::fs::File::create(&log_path).expect("log file");
-        let child = Command::new("ip")
-            .args(["netns", "exec", netns])
-            .arg(bin(bin_name))
-            .args(args)
+        let child = cmd
             .stdin(Stdio::null())
             .stdout(log.try_clone().expect("log"))
             .stderr(log)
             .env("OMP_NUM_THREADS", "1")
             .env("RUST_LOG", "info")
             .spawn()
-            .unwrap_or_else(|e| panic!("starting {bin_name} in {netns}: {e}"));
+            .unwrap_or_else(|e| panic!("starting {name} ({cmd:?}): {e}"));
         Self {
             name: name.to_owned(),
             child: Some(child),

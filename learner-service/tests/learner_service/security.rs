@@ -113,7 +113,7 @@ fn without_the_token_nothing_changes_and_with_it_everything_works() {
     );
     let mut replay = Proc::spawn("replay-server", &args, d, "replay");
     let addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let tls = Security::insecure().with_client_tls(f.ca.clone(), None);
+    let tls = Security::insecure().with_client_tls(f.ca, None);
     let good = tls.clone().with_token(TOKEN).expect("token");
     let wrong = tls.clone().with_token("not-the-token").expect("token");
     rt().block_on(async {

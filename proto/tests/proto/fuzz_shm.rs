@@ -1,9 +1,10 @@
-//! Fuzzing of the shared-memory wire format (proptest; cargo-fuzz needs nightly, which the
-//! project's machines lack): a [`ShmBatchHeader`] with arbitrary fields and a payload of
-//! arbitrary float bits go through [`ShmScratch::unpack`], the path the replay server's ingest
-//! thread takes for every received sample. It must never panic, must agree with an independent
-//! oracle (rejecting with the oracle's field and row), and must not allocate at all: its columns
-//! are reserved for `max_count` transitions up front, so a hostile `count` cannot make it grow.
+//! Fuzzing of the shared-memory wire format (proptest, so it runs in the stable `cargo test`;
+//! cargo-fuzz would need a nightly toolchain and is not part of the setup): a
+//! [`ShmBatchHeader`] with arbitrary fields and a payload of arbitrary float bits go through
+//! [`ShmScratch::unpack`], the path the replay server's ingest thread takes for every received
+//! sample. It must never panic, must agree with an independent oracle (rejecting with the
+//! oracle's field and row), and must not allocate at all: its columns are reserved for
+//! `max_count` transitions up front, so a hostile `count` cannot make it grow.
 //!
 //! (The same inputs over real iceoryx2 into a running server: the replay server's
 //! `fuzz_shm_ingest` test.)
@@ -166,7 +167,15 @@ fn float() -> impl Strategy<Value = f32> {
         4 => -100f32..100.0,
         2 => prop_oneof![Just(0.0f32), Just(1.0f32), Just(-0.0f32)],
         1 => any::<u32>().prop_map(f32::from_bits),
-        1 => prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(f32::NEG_INFINITY), Just(0.5f32), Just(1.0 + f32::EPSILON), Just(-1.0f32), Just(2.0f32)],
+        1 => prop_oneof![
+            Just(f32::NAN),
+            Just(f32::INFINITY),
+            Just(f32::NEG_INFINITY),
+            Just(0.5f32),
+            Just(1.0 + f32::EPSILON),
+            Just(-1.0f32),
+            Just(2.0f32),
+        ],
     ]
 }
 
@@ -179,7 +188,11 @@ proptest! {
     fn arbitrary_headers_and_payloads(
         mut h in header(),
         mut rows in prop::collection::vec(float(), 0..200),
-        (od, ad, max) in prop_oneof![Just((3usize, 2usize, 16usize)), Just((1, 1, 4)), Just((5, 3, 1))],
+        (od, ad, max) in prop_oneof![
+            Just((3usize, 2usize, 16usize)),
+            Just((1, 1, 4)),
+            Just((5, 3, 1)),
+        ],
         (aligned, fit) in (prop::bool::weighted(0.7), prop::bool::weighted(0.7)),
     ) {
         // Mostly headers whose dimensions match and payloads whose length fits the count, so
@@ -224,8 +237,9 @@ proptest! {
             let n = n.min(max);
             let mut rows: Vec<f32> = values[..n * row_len].to_vec();
             for r in 0..n {
-                rows[r * row_len + layout.terminated_at()] = f32::from(u8::from(flags[2 * r % 32]));
-                rows[r * row_len + layout.terminated_at() + 1] = f32::from(u8::from(flags[(2 * r + 1) % 32]));
+                let at = r * row_len + layout.terminated_at();
+                rows[at] = f32::from(u8::from(flags[2 * r % 32]));
+                rows[at + 1] = f32::from(u8::from(flags[(2 * r + 1) % 32]));
             }
             let mut h = ShmBatchHeader {
                 obs_dim: od as u32,
@@ -240,7 +254,9 @@ proptest! {
                 1 => h.act_dim = value,
                 2 => h.count = value,
                 3 => {
-                    let len = (rows.len() as i64 + i64::from(resize) * (1 + i64::from(value % 2) * (row_len as i64 - 1))).max(0);
+                    // By `resize` floats or `resize` whole rows.
+                    let step = if value % 2 == 0 { 1 } else { row_len as i64 };
+                    let len = (rows.len() as i64 + i64::from(resize) * step).max(0);
                     rows.resize(len as usize, 0.0);
                 }
                 4 => {
@@ -279,10 +295,8 @@ proptest! {
             }
             Err(e) => {
                 let text = e.to_string();
-                prop_assert!(
-                    ["max_actors", "transitions_buffer", "policy_max_bytes"].iter().any(|f| text.contains(f)),
-                    "{}", text
-                );
+                let fields = ["max_actors", "transitions_buffer", "policy_max_bytes"];
+                prop_assert!(fields.iter().any(|f| text.contains(f)), "{}", text);
             }
         }
     }

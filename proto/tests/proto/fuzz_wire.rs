@@ -5,8 +5,9 @@
 //! NaN/Inf, outcomes, returns, `actor_id`, truncation of its encoding), must be rejected exactly
 //! when an independent oracle says it is invalid, with the oracle's field named in the error.
 //!
-//! proptest, not cargo-fuzz: cargo-fuzz (libFuzzer) needs a nightly toolchain, which the
-//! project's machines do not have. Case counts are kept moderate so the binary stays fast in
+//! proptest, not cargo-fuzz: cargo-fuzz (libFuzzer) needs a nightly toolchain and its own
+//! tool, which the project's setup and CI (stable, `./scripts/test.sh`) do not install; proptest
+//! runs in the ordinary `cargo test`. Case counts are kept moderate so the binary stays fast in
 //! debug builds; failures are shrunk and reported by proptest as usual.
 //!
 //! Decoding must never panic, and never allocate more than the input's size justifies: a
@@ -68,12 +69,17 @@ fn field() -> impl Strategy<Value = Field> {
         .prop_map(Some),
     ];
     prop_oneof![
-        3 => (field_number(), prop_oneof![0u64..300, any::<u64>()]).prop_map(|(f, v)| Field::Varint(f, v)),
+        3 => (field_number(), prop_oneof![0u64..300, any::<u64>()])
+            .prop_map(|(f, v)| Field::Varint(f, v)),
         1 => (field_number(), any::<u64>()).prop_map(|(f, v)| Field::Fixed64(f, v)),
         2 => (field_number(), any::<u32>()).prop_map(|(f, v)| Field::Fixed32(f, v)),
         4 => (field_number(), hostile_len, prop::collection::vec(any::<u8>(), 0..48))
             .prop_map(|(f, len, bytes)| Field::Delimited(f, len, bytes)),
-        1 => (field_number(), prop_oneof![Just(3u8), Just(4u8), Just(6u8), Just(7u8)], prop::collection::vec(any::<u8>(), 0..8))
+        1 => (
+            field_number(),
+            prop_oneof![Just(3u8), Just(4u8), Just(6u8), Just(7u8)],
+            prop::collection::vec(any::<u8>(), 0..8),
+        )
             .prop_map(|(f, w, bytes)| Field::Odd(f, w, bytes)),
     ]
 }
@@ -393,7 +399,12 @@ proptest! {
     #[test]
     fn hostile_lengths_are_decode_errors_without_allocating_them(
         field in 1u32..=13,
-        declared in prop_oneof![Just(u64::from(u32::MAX)), Just(u64::MAX >> 1), Just(1u64 << 33), 1_000u64..1_000_000],
+        declared in prop_oneof![
+            Just(u64::from(u32::MAX)),
+            Just(u64::MAX >> 1),
+            Just(1u64 << 33),
+            1_000u64..1_000_000,
+        ],
         payload in prop::collection::vec(any::<u8>(), 0..32),
         nested_in in 0usize..3,
     ) {
@@ -435,7 +446,13 @@ proptest! {
 fn valid_batch(od: usize, ad: usize) -> impl Strategy<Value = v1::TransitionBatch> {
     let finite = prop_oneof![
         8 => -1e3f32..1e3,
-        1 => prop_oneof![Just(f32::MAX), Just(f32::MIN), Just(f32::MIN_POSITIVE), Just(-0.0f32), Just(1e-45f32)],
+        1 => prop_oneof![
+            Just(f32::MAX),
+            Just(f32::MIN),
+            Just(f32::MIN_POSITIVE),
+            Just(-0.0f32),
+            Just(1e-45f32),
+        ],
     ];
     (1usize..=24).prop_flat_map(move |n| {
         let f = finite.clone();
@@ -522,17 +539,20 @@ fn mutation() -> impl Strategy<Value = Mutation> {
         1 => dim.clone().prop_map(Mutation::ObsDim),
         1 => dim.prop_map(Mutation::ActDim),
         1 => count.prop_map(Mutation::Count),
-        1 => (0usize..6, prop_oneof![-3i32..=-1, 1i32..=3]).prop_map(|(c, d)| Mutation::Resize(c, d)),
+        1 => (0usize..6, prop_oneof![-3i32..=-1, 1i32..=3])
+            .prop_map(|(c, d)| Mutation::Resize(c, d)),
         2 => (0usize..4, any::<prop::sample::Index>(), non_finite.clone())
             .prop_map(|(c, i, v)| Mutation::Poison(c, i, v)),
         1 => (0usize..4, any::<prop::sample::Index>(), -10f32..10.0)
             .prop_map(|(c, i, v)| Mutation::Nudge(c, i, v)),
         1 => (any::<prop::sample::Index>(), prop_oneof![-2i32..=5, Just(i32::MIN), Just(i32::MAX)])
             .prop_map(|(i, v)| Mutation::Outcome(i, v)),
-        1 => (any::<prop::sample::Index>(), non_finite.clone()).prop_map(|(i, v)| Mutation::EpisodeReturn(i, v)),
+        1 => (any::<prop::sample::Index>(), non_finite.clone())
+            .prop_map(|(i, v)| Mutation::EpisodeReturn(i, v)),
         1 => (prop_oneof![0i32..=3, Just(4i32), Just(-1i32)], prop_oneof![-10f32..10.0, non_finite])
             .prop_map(|(o, r)| Mutation::PushEpisode(o, r)),
-        1 => prop_oneof![0usize..=MAX_ACTOR_ID_BYTES + 1, Just(10_000usize)].prop_map(Mutation::ActorId),
+        1 => prop_oneof![0usize..=MAX_ACTOR_ID_BYTES + 1, Just(10_000usize)]
+            .prop_map(Mutation::ActorId),
     ]
 }
 
@@ -611,7 +631,8 @@ proptest! {
     fn mutated_batches_are_rejected_exactly_when_invalid((base, mutations) in mutated_batch()) {
         // The unmutated batch is valid for its own receiver.
         let r = RECEIVERS.iter().find(|r| r.obs_dim == base.obs_dim as usize).unwrap();
-        prop_assert!(validate::transitions_ref(&base, r.obs_dim, r.act_dim, r.max_count.max(24)).is_ok());
+        let own = validate::transitions_ref(&base, r.obs_dim, r.act_dim, r.max_count.max(24));
+        prop_assert!(own.is_ok());
         let mut b = base;
         for m in &mutations {
             apply(&mut b, m);

@@ -285,7 +285,6 @@ fn the_binary_refuses_a_bad_config_file() {
 /// panics the server on shutdown (no final checkpoint), `rate_limiter.timeout_s = 1e300` panics
 /// every `Sample` handler, `checkpoint.every_s = 1e300` the periodic checkpoint task.
 #[test]
-#[ignore = "needs an upper bound on the seconds settings in ServerConfig::validate (config.rs)"]
 fn absurdly_long_durations_are_refused() {
     for (text, field) in [
         ("shutdown_grace_s = 1e300", "shutdown_grace_s"),

@@ -123,6 +123,9 @@ async fn memory_stays_bounded_under_a_flood_of_inserts() {
         .arg("--addr-file")
         .arg(&addr_file)
         .env("RUST_LOG", "warn")
+        // A token in the test's environment would make the server require it.
+        .env_remove(acrnav_ops::security::TOKEN_ENV)
+        .env_remove(acrnav_ops::security::TOKEN_FILE_ENV)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -178,7 +181,8 @@ async fn memory_stays_bounded_under_a_flood_of_inserts() {
     let end = *after_quarter.last().unwrap();
     eprintln!(
         "replay-server VmRSS: idle {rss_idle} KiB, after {quarter} of {total_batches} batches \
-         {at_quarter} KiB, peak after that {peak} KiB, end {end} KiB ({} samples after the quarter)",
+         {at_quarter} KiB, peak after that {peak} KiB, end {end} KiB ({} samples after the \
+         quarter)",
         after_quarter.len()
     );
     assert!(

@@ -10,8 +10,8 @@
 //! the server still answers, and `buffer_size`, `inserted_total` and `rejected_batches_total`
 //! moved exactly as the oracle says (for garbage: not at all).
 //!
-//! proptest, not cargo-fuzz (which needs a nightly toolchain the project's machines lack); ~50
-//! cases per method, each a handful of RPCs.
+//! proptest, so it runs in the stable `cargo test` (cargo-fuzz would need a nightly toolchain
+//! and is not part of the setup); ~50 cases per method, each a handful of RPCs.
 
 use std::sync::Mutex;
 use std::time::Duration;
@@ -639,7 +639,10 @@ fn fuzz_checkpoint_info_and_stats() {
                             prop_assert!(r.is_ok());
                             let r = r.unwrap();
                             prop_assert_eq!(r.component.as_str(), "replay-server");
-                            prop_assert_eq!(counter(&r, "inserted_total"), before.total_inserted as f64);
+                            prop_assert_eq!(
+                                counter(&r, "inserted_total"),
+                                before.total_inserted as f64
+                            );
                         }
                     },
                     (decodes, got) => {

@@ -1,14 +1,17 @@
-//! Fuzzing of the shared-memory ingest of a running server (proptest; cargo-fuzz needs a
-//! nightly toolchain the project's machines lack): samples with arbitrary header fields
-//! (dimensions, counts up to `u32::MAX`, episode counts up to `u32::MAX`, any sequence numbers
-//! and actor indices, any return sum) and payloads of arbitrary floats, published raw over
-//! iceoryx2 one at a time. Each must be handled by the ingest thread, stored or counted as
-//! rejected exactly as `ShmScratch::unpack` run locally says, and the thread must survive all of
-//! them (a panic there would stop the ingest silently; the next case would then wait in vain).
+//! Fuzzing of the shared-memory ingest of a running server (proptest, so it runs in the stable
+//! `cargo test`; cargo-fuzz would need a nightly toolchain and is not part of the setup):
+//! samples with arbitrary header fields (dimensions, counts up to `u32::MAX`, episode counts up
+//! to `u32::MAX`, any sequence numbers and actor indices, any return sum) and payloads of
+//! arbitrary floats, published raw over iceoryx2 one at a time. Each must be handled by the
+//! ingest thread, stored or counted as rejected exactly as `ShmScratch::unpack` run locally
+//! says, and the thread must survive all of them (a panic there would stop the ingest silently;
+//! the next case would then wait in vain).
 
+use std::time::{Duration, Instant};
+
+use acrnav_proto::shm::{RowLayout, ShmBatchHeader, ShmLimits, ShmScratch, ShmTransitionPublisher};
 use acrnav_proto::v1;
 use acrnav_proto::v1::monitor_client::MonitorClient;
-use acrnav_proto::shm::{RowLayout, ShmBatchHeader, ShmLimits, ShmScratch, ShmTransitionPublisher};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use tonic::transport::Channel;
@@ -30,7 +33,12 @@ fn sample() -> impl Strategy<Value = Sample> {
     };
     let row_len = layout.row_len();
     let dim = |d: usize| prop_oneof![6 => Just(d as u32), 1 => any::<u32>()];
-    let count = prop_oneof![6 => 1u32..=MAX_BATCH as u32, 1 => Just(0u32), 1 => Just(u32::MAX), 1 => any::<u32>()];
+    let count = prop_oneof![
+        6 => 1u32..=MAX_BATCH as u32,
+        1 => Just(0u32),
+        1 => Just(u32::MAX),
+        1 => any::<u32>(),
+    ];
     let episodes = || prop_oneof![3 => 0u32..4, 1 => Just(u32::MAX), 1 => any::<u32>()];
     let float = prop_oneof![
         8 => -100f32..100.0,
@@ -94,13 +102,18 @@ struct Counts {
     size: f64,
 }
 
+/// The ingest's counters. Panics after 10 s without an answer (the server runs in its own
+/// runtime, so a handler stuck behind the ingest thread cannot stall this one's timer).
 async fn counts(monitor: &MonitorClient<Channel>) -> Counts {
-    let s = monitor
-        .clone()
-        .get_stats(v1::StatsRequest {})
-        .await
-        .unwrap()
-        .into_inner();
+    let mut monitor = monitor.clone();
+    let s = tokio::time::timeout(
+        Duration::from_secs(10),
+        monitor.get_stats(v1::StatsRequest {}),
+    )
+    .await
+    .expect("GetStats did not answer in 10 s")
+    .unwrap()
+    .into_inner();
     let rate = gauge(&s, "success_rate_recent");
     assert!((0.0..=1.0).contains(&rate), "success_rate_recent {rate}");
     Counts {
@@ -115,11 +128,15 @@ async fn counts(monitor: &MonitorClient<Channel>) -> Counts {
 
 #[test]
 fn fuzz_shm_ingest() {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let runtime = || {
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap()
+    };
+    // The server in one runtime, the test's clients in another.
+    let (server_rt, rt) = (runtime(), runtime());
     let run = unique_run("fuzz-ingest");
     let mut cfg = config();
     cfg.shm.enabled = true;
@@ -127,11 +144,10 @@ fn fuzz_shm_ingest() {
     cfg.shm.max_actors = 4;
     cfg.shm.poll_interval_us = 200;
     let max_insert_batch = cfg.max_insert_batch;
-    let (server, monitor) = rt.block_on(async {
-        let server = TestServer::start(cfg).await;
+    let server = server_rt.block_on(TestServer::start(cfg));
+    let monitor = rt.block_on(async {
         server.info().await; // serving, so subscribed
-        let monitor = server.monitor().await;
-        (server, monitor)
+        server.monitor().await
     });
     let publisher = std::sync::Mutex::new(
         ShmTransitionPublisher::new(&run, 1, MAX_BATCH, OD, AD, &ShmLimits::for_actors(4)).unwrap(),
@@ -141,7 +157,9 @@ fn fuzz_shm_ingest() {
 
     let mut runner = TestRunner::new(Config {
         cases: 64,
-        max_shrink_iters: 256,
+        // No shrinking: a failure usually means the ingest thread is gone, after which every
+        // case fails (slowly) whatever its input; the first failing input is the one to see.
+        max_shrink_iters: 0,
         ..Config::default()
     });
     runner
@@ -165,13 +183,13 @@ fn fuzz_shm_ingest() {
                     .publish_raw(s.header, &s.rows)
                     .unwrap();
                 let mut after = counts(&monitor).await;
-                let give_up = std::time::Instant::now() + std::time::Duration::from_secs(20);
+                let give_up = Instant::now() + Duration::from_secs(10);
                 while after.handled < before.handled + 1.0 {
                     prop_assert!(
-                        std::time::Instant::now() < give_up,
-                        "the ingest did not handle the sample (ingest thread gone?)"
+                        Instant::now() < give_up,
+                        "the ingest did not handle the sample in 10 s (ingest thread gone?)"
                     );
-                    tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+                    tokio::time::sleep(Duration::from_millis(2)).await;
                     after = counts(&monitor).await;
                 }
                 prop_assert_eq!(after.handled, before.handled + 1.0);
@@ -223,7 +241,7 @@ fn fuzz_shm_ingest() {
             counts(&monitor).await.inserted == before.inserted + 4.0
         })
         .await;
-        drop(publisher);
-        server.stop().await.unwrap();
     });
+    drop(publisher);
+    server_rt.block_on(server.stop()).unwrap();
 }

@@ -1,0 +1,142 @@
+//! The ops crate end to end, in one process: a TLS server with the token check in front of a
+//! `Monitor` service (monitoring protected), health open, clients with and without the token or
+//! the right CA, and the Prometheus endpoint counting the refusals.
+
+use std::time::Duration;
+
+use acrnav_ops::{Ops, Security};
+use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_proto::v1::monitor_server::{Monitor, MonitorServer};
+use acrnav_proto::v1::{Stats, StatsRequest};
+use tokio_util::sync::CancellationToken;
+use tonic::{Code, Request, Response, Status};
+
+#[derive(Clone)]
+struct Fixed;
+
+#[tonic::async_trait]
+impl Monitor for Fixed {
+    async fn get_stats(&self, _r: Request<StatsRequest>) -> Result<Response<Stats>, Status> {
+        let mut s = Stats {
+            component: "test".into(),
+            instance: "t0".into(),
+            ..Stats::default()
+        };
+        s.counters.insert("things_total".into(), 42.0);
+        Ok(Response::new(s))
+    }
+}
+
+fn protected(token: &str, certs: &acrnav_ops::certs::Certs) -> Security {
+    let args = acrnav_ops::SecurityArgs {
+        protect_monitoring: true,
+        ..Default::default()
+    };
+    Security::from_args_and_env(&args, |k| (k == "ACRNAV_TOKEN").then(|| token.to_owned()))
+        .expect("security")
+        .with_server_tls(
+            certs.cert_pem.clone().into_bytes(),
+            certs.key_pem.clone().into_bytes(),
+        )
+}
+
+async fn get_stats(addr: &str, client: &Security) -> Result<Stats, Status> {
+    let endpoint = client.endpoint(addr).expect("endpoint");
+    let ch = tokio::time::timeout(Duration::from_secs(10), endpoint.connect())
+        .await
+        .expect("connect must not hang")
+        .map_err(|e| Status::unavailable(e.to_string()))?;
+    MonitorClient::new(client.channel(ch))
+        .get_stats(StatsRequest {})
+        .await
+        .map(Response::into_inner)
+}
+
+#[tokio::test]
+async fn tls_token_health_and_metrics() {
+    let certs = acrnav_ops::certs::generate(&["localhost".into()]).expect("certs");
+    let server_sec = protected("tok-1", &certs);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let metrics = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let metrics_addr = metrics.local_addr().unwrap();
+    let mut ops = Ops::new(server_sec.clone(), Some(metrics), None);
+    let stop = CancellationToken::new();
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_service_status("", tonic_health::ServingStatus::Serving)
+        .await;
+    let side = ops.spawn_side_servers(Fixed, health_service.clone(), &stop);
+    let server = tokio::spawn(
+        server_sec
+            .server(addr)
+            .expect("server")
+            .add_service(health_service)
+            .add_service(MonitorServer::new(Fixed))
+            .serve_with_incoming_shutdown(
+                acrnav_ops::incoming(listener),
+                stop.clone().cancelled_owned(),
+            ),
+    );
+    let target = format!("localhost:{}", addr.port());
+    let ca = certs.ca_pem.clone().into_bytes();
+    let good = Security::insecure()
+        .with_client_tls(ca.clone(), None)
+        .with_token("tok-1")
+        .unwrap();
+    let no_token = Security::insecure().with_client_tls(ca.clone(), None);
+    let wrong = no_token.clone().with_token("tok-2").unwrap();
+
+    let s = get_stats(&target, &good).await.expect("with the token");
+    assert_eq!(s.counters["things_total"], 42.0);
+    for (who, sec) in [("no token", &no_token), ("wrong token", &wrong)] {
+        let e = get_stats(&target, sec).await.expect_err(who);
+        assert_eq!(e.code(), Code::Unauthenticated, "{who}: {e:?}");
+    }
+    assert_eq!(server_sec.rejected(), 2);
+
+    // Health is open, even with monitoring protected.
+    let ch = no_token.endpoint(&target).unwrap().connect().await.unwrap();
+    let h = tonic_health::pb::health_client::HealthClient::new(ch)
+        .check(tonic_health::pb::HealthCheckRequest::default())
+        .await
+        .expect("health without a token");
+    assert_eq!(h.into_inner().status, 1, "SERVING");
+
+    // A client that trusts another CA does not get through, and does not hang.
+    let other = acrnav_ops::certs::generate(&["localhost".into()]).unwrap();
+    let stranger = Security::insecure()
+        .with_client_tls(other.ca_pem.into_bytes(), None)
+        .with_token("tok-1")
+        .unwrap();
+    assert!(get_stats(&target, &stranger).await.is_err());
+    // Plaintext to the TLS port fails too.
+    assert!(get_stats(&target, &Security::insecure()).await.is_err());
+
+    // Prometheus: the monitor's counters and the refusals.
+    let body = tokio::task::spawn_blocking(move || {
+        use std::io::{Read as _, Write as _};
+        let mut c = std::net::TcpStream::connect(metrics_addr).unwrap();
+        c.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            .unwrap();
+        let mut out = String::new();
+        c.read_to_string(&mut out).unwrap();
+        out
+    })
+    .await
+    .unwrap();
+    assert!(body.contains("text/plain; version=0.0.4"), "{body}");
+    assert!(
+        body.contains("acrnav_things_total{component=\"test\",instance=\"t0\"} 42"),
+        "{body}"
+    );
+    assert!(
+        body.contains("acrnav_auth_rejected_total{component=\"test\",instance=\"t0\"} 2"),
+        "{body}"
+    );
+    stop.cancel();
+    server.await.unwrap().unwrap();
+    for t in side {
+        t.await.unwrap();
+    }
+}
