@@ -257,10 +257,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
             .add_service(health)
             .add_service(reflection)
             .add_service(MonitorServer::new(monitor))
-            .serve_with_incoming_shutdown(
-                acrnav_ops::incoming(listener),
-                wait_flag(server_stop),
-            ),
+            .serve_with_incoming_shutdown(acrnav_ops::incoming(listener), wait_flag(server_stop)),
     );
 
     let limits = ShmLimits::for_actors(args.max_actors.unwrap_or(cfg.distributed.actors).max(1));

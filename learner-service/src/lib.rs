@@ -257,10 +257,7 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
                     .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES),
             )
             .add_service(MonitorServer::new(monitor))
-            .serve_with_incoming_shutdown(
-                acrnav_ops::incoming(listener),
-                wait_flag(server_stop),
-            ),
+            .serve_with_incoming_shutdown(acrnav_ops::incoming(listener), wait_flag(server_stop)),
     );
 
     let prefetch = cfg.distributed.prefetch as usize;

@@ -137,10 +137,7 @@ impl Ops {
             tasks.push(tokio::spawn(async move {
                 let served = tonic::transport::Server::builder()
                     .add_service(health)
-                    .serve_with_incoming_shutdown(
-                        incoming(listener),
-                        stop.cancelled_owned(),
-                    )
+                    .serve_with_incoming_shutdown(incoming(listener), stop.cancelled_owned())
                     .await;
                 if let Err(e) = served {
                     tracing::warn!(error = %e, "health server failed");

@@ -63,7 +63,9 @@ impl Proc {
         name: &str,
     ) -> Self {
         let mut cmd = Command::new("ip");
-        cmd.args(["netns", "exec", netns]).arg(bin(bin_name)).args(args);
+        cmd.args(["netns", "exec", netns])
+            .arg(bin(bin_name))
+            .args(args);
         Self::start(cmd, log_dir, name)
     }
 
