@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use acrnav_ops::{Security, SecurityArgs};
+use acrnav_ops::{ClientSecurityArgs, Security, SecurityArgs};
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::{Stats, StatsRequest};
 use anyhow::{Context, Result};
@@ -37,7 +37,7 @@ pub struct StatusArgs {
     pub once: bool,
     /// TLS (`--tls-ca`) and the token, when the components require them.
     #[command(flatten)]
-    pub security: SecurityArgs,
+    pub security: ClientSecurityArgs,
 }
 
 struct Target {
@@ -111,7 +111,8 @@ async fn fetch(sec: &Security, addr: &str) -> Result<Stats, String> {
 
 /// Runs the view until Ctrl-C (or once).
 pub fn run(args: &StatusArgs) -> Result<()> {
-    let sec = Security::from_args(&args.security).context("TLS and token settings")?;
+    let sec = Security::from_args(&SecurityArgs::from(args.security.clone()))
+        .context("TLS and token settings")?;
     let targets = targets(args)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

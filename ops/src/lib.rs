@@ -41,7 +41,7 @@ use tonic_health::pb::health_server::{Health, HealthServer};
 use tracing::info;
 
 pub use error::OpsError;
-pub use security::{AuthChannel, Security, SecurityArgs};
+pub use security::{AuthChannel, ClientSecurityArgs, Security, SecurityArgs};
 
 /// The operational flags of every acrnav server: access control, metrics and probe listeners.
 #[derive(Debug, Clone, Default, clap::Args)]

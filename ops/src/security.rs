@@ -46,7 +46,7 @@ const MONITORING: &[&str] = &[
     "/grpc.reflection.v1alpha.ServerReflection/",
 ];
 
-/// TLS and token flags.
+/// TLS and token flags of a server (which is also a client of the other components).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct SecurityArgs {
     /// Serve TLS with this certificate chain (PEM; needs `--tls-key`).
@@ -55,6 +55,17 @@ pub struct SecurityArgs {
     /// The private key of `--tls-cert` (PEM).
     #[arg(long, value_name = "FILE", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Require the token for monitoring (`Monitor`, reflection) too; health stays open.
+    #[arg(long)]
+    pub protect_monitoring: bool,
+    /// The client side: CA, server name, token.
+    #[command(flatten)]
+    pub client: ClientSecurityArgs,
+}
+
+/// TLS and token flags of a client (`acrnav status`, and every server's outgoing calls).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ClientSecurityArgs {
     /// Connect to the other components over TLS, trusting this CA certificate (PEM).
     #[arg(long, value_name = "FILE")]
     pub tls_ca: Option<PathBuf>,
@@ -65,9 +76,15 @@ pub struct SecurityArgs {
     /// data-plane RPCs require it.
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
-    /// Require the token for monitoring (`Monitor`, reflection) too; health stays open.
-    #[arg(long)]
-    pub protect_monitoring: bool,
+}
+
+impl From<ClientSecurityArgs> for SecurityArgs {
+    fn from(client: ClientSecurityArgs) -> Self {
+        Self {
+            client,
+            ..Self::default()
+        }
+    }
 }
 
 /// The shared secret, as a ready `authorization` header value.
@@ -140,11 +157,12 @@ impl Security {
             }
         };
         let client_ca = args
+            .client
             .tls_ca
             .as_deref()
             .map(|p| read(p, "--tls-ca"))
             .transpose()?;
-        let token = if let Some(path) = &args.token_file {
+        let token = if let Some(path) = &args.client.token_file {
             Some(token_from_file(path, "--token-file")?)
         } else if let Some(path) = env(TOKEN_FILE_ENV).filter(|p| !p.is_empty()) {
             Some(token_from_file(Path::new(&path), TOKEN_FILE_ENV)?)
@@ -162,7 +180,7 @@ impl Security {
         Ok(Self {
             server_tls,
             client_ca,
-            domain: args.tls_domain.clone(),
+            domain: args.client.tls_domain.clone(),
             token,
             protect_monitoring: args.protect_monitoring,
             rejected: Arc::default(),
@@ -447,10 +465,10 @@ mod tests {
         let env = |k: &str| (k == TOKEN_ENV).then(|| "from-env".to_owned());
         let s = Security::from_args_and_env(&args(), env).unwrap();
         assert_eq!(s.interceptor().header.unwrap(), "Bearer from-env");
-        let a = SecurityArgs {
+        let a = SecurityArgs::from(ClientSecurityArgs {
             token_file: Some(f.clone()),
-            ..args()
-        };
+            ..ClientSecurityArgs::default()
+        });
         let s = Security::from_args_and_env(&a, env).unwrap();
         assert_eq!(s.interceptor().header.unwrap(), "Bearer from-file");
         std::fs::write(&f, "  \n").unwrap();
