@@ -164,6 +164,7 @@ fn num(v: Option<f64>) -> String {
             if n < 0 { format!("-{out}") } else { out }
         }
         Some(v) if v.fract() == 0.0 => format!("{v:.0}"),
+        Some(v) if v.abs() >= 10.0 => format!("{v:.1}"),
         Some(v) => format!("{v:.3}"),
     }
 }
