@@ -151,7 +151,8 @@ fn vectorized(
     Ok(steps as f64 / elapsed.as_secs_f64())
 }
 
-fn cpu_model() -> String {
+/// The CPU's model name from `/proc/cpuinfo`.
+pub(crate) fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {

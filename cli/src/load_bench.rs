@@ -20,13 +20,12 @@
 
 use std::collections::VecDeque;
 use std::fmt::Write as _;
-use std::os::unix::process::CommandExt as _;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::procs::{Proc, sibling, spawn, stop, wait_addr};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
 use acrnav_proto::v1::monitor_client::MonitorClient;
@@ -88,114 +87,6 @@ pub struct LoadBenchArgs {
     pub seed: u64,
 }
 
-/// One started child.
-struct Proc {
-    name: String,
-    child: Child,
-    log: PathBuf,
-}
-
-impl Proc {
-    fn pid(&self) -> i32 {
-        self.child.id() as i32
-    }
-}
-
-/// The workspace binary `name` next to the running `acrnav`.
-fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the acrnav executable")?;
-    let p = exe.with_file_name(name);
-    if !p.exists() {
-        bail!(
-            "{name} not found next to {}: build with `cargo build --release --workspace --bins`",
-            exe.display()
-        );
-    }
-    Ok(p)
-}
-
-/// Starts `bin` with its output in `<dir>/<name>.log`, one libtorch thread pool of `threads` and
-/// a parent-death signal (SIGTERM), so it dies with the benchmark.
-fn spawn(bin: &Path, args: &[String], name: &str, dir: &Path, threads: usize) -> Result<Proc> {
-    let log = dir.join(format!("{name}.log"));
-    let file =
-        std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-    let mut cmd = Command::new(bin);
-    cmd.args(args)
-        .stdin(Stdio::null())
-        .stdout(file.try_clone()?)
-        .stderr(file)
-        .env("OMP_NUM_THREADS", threads.to_string())
-        .env("OMP_WAIT_POLICY", "PASSIVE");
-    if std::env::var_os("RUST_LOG").is_none() {
-        cmd.env("RUST_LOG", "info");
-    }
-    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
-    unsafe {
-        cmd.pre_exec(|| {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let child = cmd
-        .spawn()
-        .with_context(|| format!("starting {name} ({})", bin.display()))?;
-    Ok(Proc {
-        name: name.to_owned(),
-        child,
-        log,
-    })
-}
-
-/// Waits for `proc` to write its address file; fails early if it dies.
-fn wait_addr(path: &Path, proc: &mut Proc, timeout: Duration) -> Result<String> {
-    let t = Instant::now();
-    loop {
-        if let Ok(s) = std::fs::read_to_string(path)
-            && !s.trim().is_empty()
-        {
-            return Ok(s.trim().to_owned());
-        }
-        if let Some(status) = proc.child.try_wait()? {
-            bail!(
-                "{} exited ({status}) before it was ready; see {}",
-                proc.name,
-                proc.log.display()
-            );
-        }
-        if t.elapsed() > timeout {
-            bail!(
-                "{} was not ready after {timeout:?}; see {}",
-                proc.name,
-                proc.log.display()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// SIGTERM, up to `grace` for it to exit, then SIGKILL.
-fn stop(proc: &mut Proc, grace: Duration) -> Option<ExitStatus> {
-    if let Ok(Some(s)) = proc.child.try_wait() {
-        return Some(s);
-    }
-    // SAFETY: kill(2) on our own child's pid.
-    unsafe {
-        libc::kill(proc.pid(), libc::SIGTERM);
-    }
-    let t = Instant::now();
-    while t.elapsed() < grace {
-        if let Ok(Some(s)) = proc.child.try_wait() {
-            return Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = proc.child.kill();
-    proc.child.wait().ok()
-}
-
 /// A `kB` field of `/proc/<pid>/status` (`VmRSS`, `VmHWM`), in KiB.
 fn proc_status_kib(pid: i32, field: &str) -> Option<u64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
@@ -214,17 +105,6 @@ fn cpu_seconds(pid: &str) -> Option<f64> {
     // SAFETY: sysconf has no preconditions.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
     Some(ticks / if hz > 0 { hz as f64 } else { 100.0 })
-}
-
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned())
-        })
-        .unwrap_or_else(|| "unknown".into())
 }
 
 fn load_average() -> String {
@@ -950,7 +830,7 @@ impl Report<'_> {
         writeln!(
             md,
             "Machine: {cores} cores (`nproc`), {}; {profile} build. Load average (1, 5, 15 min) at the start: {}, at the end: {}. The benchmark, the replay-server and the learner share these cores with whatever else ran (another engineer's builds and tests may have been running), so the absolute rates are lower bounds of what the replay-server can take on an idle machine.\n",
-            cpu_model(),
+            crate::bench::cpu_model(),
             self.load_at_start,
             self.load_at_end
         )?;
@@ -1285,7 +1165,7 @@ impl Report<'_> {
             "command": self.command,
             "profile": if cfg!(debug_assertions) { "debug" } else { "release" },
             "cores": std::thread::available_parallelism().map_or(0, usize::from),
-            "cpu_model": cpu_model(),
+            "cpu_model": crate::bench::cpu_model(),
             "load_average_start": self.load_at_start,
             "load_average_end": self.load_at_end,
             "params": {

@@ -8,6 +8,7 @@
 //! - `train.rs`: training runs with progress, Ctrl-C and learning curves.
 //! - `eval.rs`: evaluation on the test environments and the paper's tables.
 //! - `run.rs`: the distributed run (launches and supervises replay-server, learner, actor-workers).
+//! - `procs.rs`: starting, awaiting and stopping the workspace's binaries (run, bench-load).
 //! - `status.rs`: `acrnav status` (live view of a running run) and `acrnav certs` (TLS files).
 //! - `load_bench.rs`: `acrnav bench-load` (replay-server under concurrent gRPC inserts and the learner).
 
@@ -15,6 +16,7 @@ mod bench;
 mod episodes;
 mod eval;
 mod load_bench;
+mod procs;
 mod render;
 mod run;
 mod status;

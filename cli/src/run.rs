@@ -13,13 +13,12 @@
 //! dead processes of the same run.
 
 use std::io::Write as _;
-use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::procs::{Proc, sibling, spawn, stop, wait_addr};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
 use acrnav_proto::v1::monitor_client::MonitorClient;
@@ -63,96 +62,6 @@ pub struct RunArgs {
     /// Threads of each process's libtorch (1 suits a 2-core machine).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-}
-
-struct Proc {
-    name: String,
-    child: Child,
-}
-
-/// Starts one child with its log file, `OMP_NUM_THREADS`, and a parent-death signal.
-fn spawn(bin: &Path, args: &[String], name: &str, logs: &Path, threads: usize) -> Result<Proc> {
-    let log = std::fs::File::create(logs.join(format!("{name}.log")))
-        .with_context(|| format!("creating the log of {name}"))?;
-    let mut cmd = Command::new(bin);
-    cmd.args(args)
-        .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log)
-        .env("OMP_NUM_THREADS", threads.to_string())
-        .env("OMP_WAIT_POLICY", "PASSIVE");
-    if std::env::var_os("RUST_LOG").is_none() {
-        cmd.env("RUST_LOG", "info");
-    }
-    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
-    unsafe {
-        cmd.pre_exec(|| {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let child = cmd
-        .spawn()
-        .with_context(|| format!("starting {} ({})", name, bin.display()))?;
-    Ok(Proc {
-        name: name.to_owned(),
-        child,
-    })
-}
-
-fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating acrnav")?;
-    let p = exe.with_file_name(name);
-    if !p.exists() {
-        bail!(
-            "{} not found next to {}: build the workspace (`cargo build --release --workspace`)",
-            name,
-            exe.display()
-        );
-    }
-    Ok(p)
-}
-
-/// Waits for a child to write its address file; fails early if the child dies.
-fn wait_addr(path: &Path, proc: &mut Proc, timeout: Duration) -> Result<String> {
-    let t = Instant::now();
-    loop {
-        if let Ok(s) = std::fs::read_to_string(path)
-            && !s.trim().is_empty()
-        {
-            return Ok(s.trim().to_owned());
-        }
-        if let Some(status) = proc.child.try_wait()? {
-            bail!(
-                "{} exited ({status}) before it was ready; see its log",
-                proc.name
-            );
-        }
-        if t.elapsed() > timeout {
-            bail!("{} was not ready after {:?}", proc.name, timeout);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// Sends SIGTERM and waits up to `grace`, then SIGKILL.
-fn stop(proc: &mut Proc, grace: Duration) -> Option<std::process::ExitStatus> {
-    let pid = proc.child.id() as i32;
-    // SAFETY: kill(2) on our own child's pid.
-    unsafe {
-        libc::kill(pid, libc::SIGTERM);
-    }
-    let t = Instant::now();
-    while t.elapsed() < grace {
-        if let Ok(Some(s)) = proc.child.try_wait() {
-            return Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = proc.child.kill();
-    proc.child.wait().ok()
 }
 
 /// A run name for iceoryx2 that is stable for one run directory (so a restart finds and cleans

@@ -1,7 +1,6 @@
 //! The real `replay-server` binary: listens on port 0, reports the port through `--addr-file`,
 //! serves, and exits cleanly on SIGTERM (final checkpoint written, iceoryx2 node removed).
 
-use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -13,35 +12,6 @@ use nix::unistd::Pid;
 use crate::common::*;
 
 const BIN: &str = env!("CARGO_BIN_EXE_replay-server");
-
-/// Kills the child if the test fails before it exits.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-fn wait_for_file(path: &Path, child: &mut Child) -> String {
-    let give_up = Instant::now() + Duration::from_secs(30);
-    loop {
-        if let Ok(text) = std::fs::read_to_string(path)
-            && !text.is_empty()
-        {
-            return text;
-        }
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the server exited early"
-        );
-        assert!(Instant::now() < give_up, "no address file");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 fn wait_for_exit(child: &mut Child) -> std::process::ExitStatus {
     let give_up = Instant::now() + Duration::from_secs(30);

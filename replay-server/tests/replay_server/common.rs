@@ -274,3 +274,33 @@ pub fn unique_run(tag: &str) -> String {
         COUNTER.fetch_add(1, Ordering::Relaxed)
     )
 }
+
+/// Kills the child if the test fails before it exits.
+pub struct Guard(pub std::process::Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// Waits (up to 30 s) for a child's address file; fails if the child exits first.
+pub fn wait_for_file(path: &std::path::Path, child: &mut std::process::Child) -> String {
+    let give_up = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(path)
+            && !text.is_empty()
+        {
+            return text;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the server exited early"
+        );
+        assert!(std::time::Instant::now() < give_up, "no address file");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}

@@ -5,8 +5,7 @@
 //! the clients instead of letting requests pile up in the server. The flood is a fixed number
 //! of batches, not a duration, and nothing here is timed.
 
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -16,7 +15,7 @@ use acrnav_replay_server::client;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use crate::common::{counter, gauge};
+use crate::common::{Guard, counter, gauge, wait_for_file};
 
 const BIN: &str = env!("CARGO_BIN_EXE_replay-server");
 const CAPACITY: usize = 20_000;
@@ -28,35 +27,6 @@ const BATCH: usize = 256;
 /// Allowed growth of the server's resident memory from the end of the first quarter of the
 /// flood to its end (the buffer itself, 20 000 × 366 bytes = 7.3 MB, is full long before).
 const GROWTH_LIMIT_KIB: u64 = 64 * 1024;
-
-/// Kills the child if the test fails before it exits.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-fn wait_for_file(path: &Path, child: &mut Child) -> String {
-    let give_up = Instant::now() + Duration::from_secs(30);
-    loop {
-        if let Ok(text) = std::fs::read_to_string(path)
-            && !text.is_empty()
-        {
-            return text;
-        }
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the server exited early"
-        );
-        assert!(Instant::now() < give_up, "no address file");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 /// VmRSS of `pid` in KiB.
 fn rss_kib(pid: u32) -> Option<u64> {
