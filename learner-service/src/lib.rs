@@ -166,7 +166,7 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the run directory {}", args.out.display()))?;
     let ck_dir = args.out.join("learner");
-    let (agent, state) = match load_checkpoint(&ck_dir)? {
+    let (mut agent, state) = match load_checkpoint(&ck_dir)? {
         Some((agent, state)) => {
             info!(
                 updates = state.updates,
@@ -180,6 +180,7 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
             (agent, LearnerState::default())
         }
     };
+    agent.set_env_config(cfg.env.clone());
     let obs_dim = cfg.layout().obs_dim() as u32;
     let shared = Arc::new(Shared::default());
     if state.updates > 0 || state.policy_version > 0 {

@@ -23,12 +23,16 @@ pub struct ObsLayout {
     pub omega_max: f64,
     /// Control step, s.
     pub dt: f64,
+    /// Past LiDAR sector vectors after the four scalars (`observation.history` of the simulator;
+    /// 0 in policy files written before it existed).
+    #[serde(default)]
+    pub history: usize,
 }
 
 impl ObsLayout {
-    /// Observation length: sectors + goal distance + goal angle + previous (v, omega).
+    /// Observation length: sectors + goal distance + goal angle + previous (v, omega) + history.
     pub fn obs_dim(&self) -> usize {
-        self.sectors + 4
+        self.sectors * (1 + self.history) + 4
     }
 }
 

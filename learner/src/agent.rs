@@ -141,6 +141,8 @@ pub struct Agent {
     critic_opt: Adam,
     rng: ChaCha8Rng,
     updates: u64,
+    /// Simulator settings that exported policies carry (set by the run that owns the agent).
+    env: Option<acrnav_sim::EnvConfig>,
 }
 
 /// Standard normal noise of `shape` from a Rust generator.
@@ -212,6 +214,7 @@ impl Agent {
             critic_opt,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xA5A5_5A5A_F00D_BEEF),
             updates: 0,
+            env: None,
             cfg,
         })
     }
@@ -611,6 +614,11 @@ impl Agent {
         Ok(agent)
     }
 
+    /// Sets the simulator settings that exported policy files carry (see [`crate::policy`]).
+    pub fn set_env_config(&mut self, env: acrnav_sim::EnvConfig) {
+        self.env = Some(env);
+    }
+
     /// The bytes of the policy file [`Agent::export_policy`] would write (what the learner
     /// service broadcasts to actors).
     pub fn policy_bytes(&self) -> Result<Vec<u8>, LearnerError> {
@@ -618,6 +626,7 @@ impl Agent {
             self.algo,
             &self.cfg.hidden,
             &self.layout,
+            self.env.as_ref(),
             &self.actor_parameters(),
         )
         .map_err(|message| LearnerError::Checkpoint {
@@ -633,6 +642,7 @@ impl Agent {
             self.algo,
             &self.cfg.hidden,
             &self.layout,
+            self.env.as_ref(),
             &self.actor_parameters(),
         )
     }

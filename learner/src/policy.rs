@@ -1,11 +1,15 @@
 //! The inference policy file: the actor's weights in safetensors, with the algorithm, hidden
-//! widths and observation layout in the file's metadata, so one file is all `eval` or an actor needs.
+//! widths, observation layout and (since the observation became configurable) the simulator
+//! settings it was trained with in the file's metadata, so one file is all `eval` or an actor
+//! needs. Files without the `env` entry were trained with the default settings.
 
 use std::collections::HashMap;
 use std::path::Path;
 
 use safetensors::tensor::{Dtype, TensorView};
 use tch::Tensor;
+
+use acrnav_sim::EnvConfig;
 
 use crate::acr::ObsLayout;
 use crate::agent::ACT_DIM;
@@ -21,9 +25,10 @@ pub fn write_policy(
     algo: Algo,
     hidden: &[i64],
     layout: &ObsLayout,
+    env: Option<&EnvConfig>,
     params: &[(String, Tensor)],
 ) -> Result<(), LearnerError> {
-    let bytes = encode_policy(algo, hidden, layout, params)
+    let bytes = encode_policy(algo, hidden, layout, env, params)
         .map_err(|message| ck_named(&path.display().to_string(), message))?;
     crate::agent::write_atomic(path, &bytes)
 }
@@ -34,6 +39,7 @@ pub fn encode_policy(
     algo: Algo,
     hidden: &[i64],
     layout: &ObsLayout,
+    env: Option<&EnvConfig>,
     params: &[(String, Tensor)],
 ) -> Result<Vec<u8>, String> {
     let mut buffers: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::with_capacity(params.len());
@@ -53,7 +59,7 @@ pub fn encode_policy(
                 .map_err(|e| e.to_string())
         })
         .collect::<Result<_, String>>()?;
-    let meta: HashMap<String, String> = [
+    let mut meta: HashMap<String, String> = [
         ("format".to_owned(), FORMAT.to_owned()),
         ("algo".to_owned(), algo.name().to_owned()),
         (
@@ -67,6 +73,12 @@ pub fn encode_policy(
     ]
     .into_iter()
     .collect();
+    if let Some(env) = env {
+        meta.insert(
+            "env".to_owned(),
+            serde_json::to_string(env).expect("env config serialises"),
+        );
+    }
     safetensors::tensor::serialize(views, &Some(meta)).map_err(|e| e.to_string())
 }
 
@@ -88,6 +100,7 @@ enum Net {
 pub struct PolicyNet {
     algo: Algo,
     layout: ObsLayout,
+    env: Option<EnvConfig>,
     hidden: Vec<i64>,
     net: Net,
 }
@@ -129,7 +142,17 @@ impl PolicyNet {
             serde_json::from_str(field("hidden")?).map_err(|e| err(format!("hidden: {e}")))?;
         let layout: ObsLayout =
             serde_json::from_str(field("layout")?).map_err(|e| err(format!("layout: {e}")))?;
-        let policy = Self::new(algo, &hidden, layout);
+        let env: Option<EnvConfig> = match meta.get("env") {
+            None => None,
+            Some(text) => {
+                let env: EnvConfig =
+                    serde_json::from_str(text).map_err(|e| err(format!("env: {e}")))?;
+                env.validate(source).map_err(|e| err(format!("env: {e}")))?;
+                Some(env)
+            }
+        };
+        let mut policy = Self::new(algo, &hidden, layout);
+        policy.env = env;
         let mut tensors: Vec<(String, Tensor)> = Vec::new();
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {
@@ -163,6 +186,7 @@ impl PolicyNet {
         Self {
             algo,
             layout,
+            env: None,
             hidden: hidden.to_vec(),
             net,
         }
@@ -190,6 +214,58 @@ impl PolicyNet {
     /// Its observation layout.
     pub fn layout(&self) -> &ObsLayout {
         &self.layout
+    }
+
+    /// The simulator settings it was trained with, if the file carries them.
+    pub fn env_config(&self) -> Option<&EnvConfig> {
+        self.env.as_ref()
+    }
+
+    /// The simulator settings to run it with: those it carries, or the defaults for a file
+    /// written before policies carried them.
+    pub fn trained_env_config(&self) -> EnvConfig {
+        self.env.clone().unwrap_or_default()
+    }
+
+    /// Checks that `env` produces the observation this policy reads; the error names what differs.
+    pub fn check_env(&self, env: &EnvConfig) -> Result<(), LearnerError> {
+        let own = self.trained_env_config();
+        let mismatch = |what: &str, theirs: String, ours: String| {
+            Err(LearnerError::Config {
+                field: what.to_owned(),
+                message: format!(
+                    "the policy was trained with {ours}, the given simulator config has {theirs}: its observations would mean something else"
+                ),
+            })
+        };
+        if env.observation != own.observation {
+            return mismatch(
+                "env.observation",
+                format!("{:?}", env.observation),
+                format!("{:?}", own.observation),
+            );
+        }
+        if env.lidar.sectors != own.lidar.sectors || env.lidar.range_max != own.lidar.range_max {
+            return mismatch(
+                "env.lidar",
+                format!("{} sectors to {} m", env.lidar.sectors, env.lidar.range_max),
+                format!("{} sectors to {} m", own.lidar.sectors, own.lidar.range_max),
+            );
+        }
+        if env.robot.v_max != own.robot.v_max || env.robot.omega_max != own.robot.omega_max {
+            return mismatch(
+                "env.robot",
+                format!(
+                    "v_max {} omega_max {}",
+                    env.robot.v_max, env.robot.omega_max
+                ),
+                format!(
+                    "v_max {} omega_max {}",
+                    own.robot.v_max, own.robot.omega_max
+                ),
+            );
+        }
+        Ok(())
     }
 
     /// Hidden widths.

@@ -260,6 +260,7 @@ impl TrainConfig {
             v_max: f64::from(self.env.robot.v_max),
             omega_max: f64::from(self.env.robot.omega_max),
             dt: f64::from(self.env.episode.dt),
+            history: self.env.observation.history,
         }
     }
 }
@@ -472,6 +473,8 @@ impl Trainer {
         })?;
         let n = cfg.train.num_envs;
         let recent = state.recent.iter().copied().collect();
+        let mut agent = agent;
+        agent.set_env_config(cfg.env.clone());
         Ok(Self {
             batch: Batch::new(cfg.agent.batch_size, cfg.layout().obs_dim(), ACT_DIM),
             dir: dir.to_owned(),

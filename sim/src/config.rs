@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError, invalid};
 
-/// All simulator settings. TOML layout: `[robot]`, `[lidar]`, `[episode]`, `[reward]`.
+/// All simulator settings. TOML layout: `[robot]`, `[lidar]`, `[observation]`, `[episode]`,
+/// `[goals]`, `[reward]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvConfig {
@@ -17,6 +18,10 @@ pub struct EnvConfig {
     pub robot: RobotConfig,
     /// The 2D LiDAR.
     pub lidar: LidarConfig,
+    /// What the policy sees: goal-distance normalisation, LiDAR history.
+    pub observation: ObservationConfig,
+    /// Test-protocol rules of goal sampling that apply to every scenario.
+    pub goals: GoalRulesConfig,
     /// Control step and termination rules.
     pub episode: EpisodeConfig,
     /// Constants of the multilayer reward (paper equations 7-13).
@@ -78,6 +83,90 @@ impl Default for LidarConfig {
     }
 }
 
+/// How the goal distance is scaled into the observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalNorm {
+    /// Divided by the scenario's arena diagonal (8.49 m in the 6 x 6 m training arena, 10 m in
+    /// the 8 x 6 m test worlds): the same distance reads 15 % smaller at test time. The original
+    /// behaviour, kept for the paper-protocol arm and the policies trained with it.
+    Diagonal,
+    /// Divided by the constant `goal_distance_scale`, the same in every world.
+    Constant,
+}
+
+/// How LiDAR history enters the observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HistoryMode {
+    /// The past sector vectors themselves (each / `range_max`).
+    Frames,
+    /// The change of each sector since that past scan: `(now - past) / range_max`, in [-1, 1].
+    /// Zero for static surfaces seen from a still robot, so a mover shows up directly.
+    Delta,
+}
+
+/// What the policy observes (the layout of [`crate::NavEnv::observe`]):
+/// `sectors` LiDAR minima, goal distance, goal angle, previous v, previous omega, then
+/// `history` past sector vectors (newest first), `history_stride` control steps apart.
+/// The defaults are the paper's single-scan observation with the original diagonal
+/// normalisation, so policies trained before this section existed read it unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObservationConfig {
+    /// Goal-distance normalisation (see [`GoalNorm`]).
+    pub goal_norm: GoalNorm,
+    /// Divisor of the goal distance with `goal_norm = "constant"`, m; the value is clipped to 1.
+    /// 10 m: the diagonal of the 8 x 6 m test worlds, so their goals read as they did before and
+    /// every goal of the training generator (at most 7 m) stays below 1.
+    pub goal_distance_scale: f32,
+    /// Past LiDAR sector vectors appended to the observation (0 = the paper's single scan).
+    pub history: usize,
+    /// Control steps between two of those scans (and from the newest to the current one).
+    pub history_stride: usize,
+    /// Frames or differences (see [`HistoryMode`]).
+    pub history_mode: HistoryMode,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self {
+            goal_norm: GoalNorm::Diagonal,
+            goal_distance_scale: 10.0,
+            history: 0,
+            history_stride: 3,
+            history_mode: HistoryMode::Delta,
+        }
+    }
+}
+
+impl ObservationConfig {
+    /// Observation length for `sectors` LiDAR sectors.
+    pub fn obs_dim(&self, sectors: usize) -> usize {
+        sectors * (1 + self.history) + 4
+    }
+}
+
+/// Which positions of the moving cylinders a sampled goal must keep `clearance` from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MoverClearance {
+    /// Only where the movers are when the episode starts (the original rule: a goal may lie on
+    /// a mover's path, and about 79 % of env3's goals lie within 0.5 m of one).
+    Start,
+    /// Their whole path (or random-walk region), so no mover ever sits on the goal.
+    Path,
+}
+
+/// Goal-sampling rules applied on top of each scenario's `[goals]` section: a protocol choice of
+/// the evaluation, not a property of the world, so one scenario file serves both protocols.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct GoalRulesConfig {
+    /// See [`MoverClearance`]; `None` keeps each scenario's own `goals.mover_clearance`.
+    pub mover_clearance: Option<MoverClearance>,
+}
+
 /// Control step and the paper's termination rules.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -137,6 +226,12 @@ pub struct RewardConfig {
     pub goal_near_coef: f32,
     /// Eq. 10: distance in m where the goal-distance slope changes (paper: 1).
     pub goal_switch_distance: f32,
+    /// Progress reward added to `R_gdis`: `coef * (d_{t-1} - d_t)` (m), 0 = the paper's eq. 10
+    /// alone. Unlike eq. 10, which charges `far * d_g` every step wherever the robot is (about
+    /// -6.8 per step at a 4.4 m start), progress pays for approaching and costs nothing for
+    /// waiting, so yielding to a mover can pay. Set `goal_far_coef = goal_near_coef = 0` to use it
+    /// in place of eq. 10.
+    pub goal_progress_coef: f32,
     /// `D`, eqs. 5 and 11: obstacle distance threshold in m. 0.35 m: 0.22 m of clearance beyond the
     /// 0.13 m collision distance, i.e. 0.44 s at full speed, about the time a 0.5 m/s robot needs to
     /// turn away (pi/2 at 2 rad/s is 0.79 s, half of that already clears a head-on course).
@@ -174,6 +269,7 @@ impl Default for RewardConfig {
             goal_far_coef: 2.0,
             goal_near_coef: 4.0,
             goal_switch_distance: 1.0,
+            goal_progress_coef: 0.0,
             obstacle_threshold: 0.35,
             obstacle_near_coef: 10.0,
             obstacle_far_coef: 2.0,
@@ -268,6 +364,25 @@ impl EnvConfig {
             ),
         )?;
 
+        let o = &self.observation;
+        finite_positive(
+            origin,
+            "observation.goal_distance_scale",
+            o.goal_distance_scale,
+        )?;
+        check(
+            origin,
+            o.history <= 16,
+            "observation.history",
+            format!("must be in 0..=16, got {}", o.history),
+        )?;
+        check(
+            origin,
+            (1..=100).contains(&o.history_stride),
+            "observation.history_stride",
+            format!("must be in 1..=100, got {}", o.history_stride),
+        )?;
+
         let e = &self.episode;
         finite_positive(origin, "episode.dt", e.dt)?;
         finite_positive(
@@ -303,6 +418,7 @@ impl EnvConfig {
             ("reward.goal_far_coef", w.goal_far_coef),
             ("reward.goal_near_coef", w.goal_near_coef),
             ("reward.goal_switch_distance", w.goal_switch_distance),
+            ("reward.goal_progress_coef", w.goal_progress_coef),
             ("reward.obstacle_near_coef", w.obstacle_near_coef),
             ("reward.obstacle_far_coef", w.obstacle_far_coef),
             ("reward.obstacle_far_decay", w.obstacle_far_decay),

@@ -8,8 +8,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::config::EnvConfig;
+use crate::config::{EnvConfig, GoalNorm, HistoryMode, MoverClearance};
 use crate::error::{Result, SimError, invalid};
+use crate::generator::Generator;
 use crate::geometry::{Real, Shape, wrap_angle};
 use crate::lidar::Lidar;
 use crate::motion::Mover;
@@ -43,6 +44,19 @@ pub struct Action {
     pub omega: Real,
 }
 
+/// What the nearest obstacle surface belongs to (on a collision: what was hit).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
+#[serde(tag = "kind", content = "index", rename_all = "snake_case")]
+pub enum Contact {
+    /// The arena boundary.
+    #[default]
+    Wall,
+    /// Static obstacle `i` of the scenario (interior walls included).
+    Static(usize),
+    /// Moving cylinder `i` of the scenario.
+    Mover(usize),
+}
+
 /// Everything a user may want to know about the state after a step (or a reset).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StepInfo {
@@ -64,6 +78,8 @@ pub struct StepInfo {
     pub obstacle_distance: Real,
     /// Bearing of that nearest point relative to the heading, radians.
     pub obstacle_bearing: Real,
+    /// What that nearest surface belongs to; on a collision, what was hit.
+    pub contact: Contact,
     /// The command applied in this step, after clamping.
     pub action: Action,
     /// Outcome after the step.
@@ -90,12 +106,16 @@ pub struct Step {
 struct Nearest {
     distance: Real,
     point: Point2<Real>,
+    contact: Contact,
 }
 
 /// A single navigation environment.
 #[derive(Debug, Clone)]
 pub struct NavEnv {
+    /// The current world (for a generator: this episode's draw).
     scenario: Arc<Scenario>,
+    /// Draws a new world every episode, for procedural scenarios.
+    generator: Option<Arc<Generator>>,
     config: Arc<EnvConfig>,
     lidar: Lidar,
     rng: ChaCha8Rng,
@@ -110,6 +130,11 @@ pub struct NavEnv {
     prev_action: Action,
     ranges: Vec<Real>,
     sectors: Vec<Real>,
+    /// The last `history * history_stride + 1` sector vectors, a ring ending at `past_cursor - 1`.
+    past: Vec<Vec<Real>>,
+    past_cursor: usize,
+    /// Goal distance before the latest step (for the progress reward).
+    prev_goal_distance: Real,
     nearest: Nearest,
     goal_cursor: usize,
     info: StepInfo,
@@ -153,6 +178,12 @@ impl NavEnv {
         }
         let lidar = Lidar::new(&config.lidar);
         let movers = scenario.dynamics.iter().map(Mover::new).collect();
+        let o = &config.observation;
+        let ring = if o.history > 0 {
+            o.history * o.history_stride + 1
+        } else {
+            0
+        };
         let pose = Pose {
             x: start.x,
             y: start.y,
@@ -171,9 +202,13 @@ impl NavEnv {
             prev_action: Action::default(),
             ranges: vec![0.0; config.lidar.beams],
             sectors: vec![0.0; config.lidar.sectors],
+            past: vec![vec![0.0; config.lidar.sectors]; ring],
+            past_cursor: 0,
+            prev_goal_distance: 0.0,
             nearest: Nearest {
                 distance: 0.0,
                 point: start,
+                contact: Contact::Wall,
             },
             goal_cursor: 0,
             info: StepInfo {
@@ -186,11 +221,13 @@ impl NavEnv {
                 goal_angle: 0.0,
                 obstacle_distance: 0.0,
                 obstacle_bearing: 0.0,
+                contact: Contact::Wall,
                 action: Action::default(),
                 outcome: Outcome::Running,
                 reward: RewardTerms::default(),
             },
             done: true,
+            generator: scenario.generator.clone(),
             scenario,
             config,
         };
@@ -198,13 +235,19 @@ impl NavEnv {
         Ok(env)
     }
 
-    /// Length of the observation vector: `sectors + 4`.
+    /// Length of the observation vector: `sectors * (1 + history) + 4`.
     pub fn obs_dim(&self) -> usize {
-        self.config.lidar.sectors + 4
+        self.config.observation.obs_dim(self.config.lidar.sectors)
     }
 
-    /// Starts a new episode: movers at their (possibly random) start, robot at the start pose, new goal.
+    /// Starts a new episode: for a procedural scenario a new world; movers at their (possibly
+    /// random) start, robot at the start pose, new goal.
     pub fn reset(&mut self) -> Result<()> {
+        if let Some(g) = &self.generator {
+            let world = g.generate(&mut self.rng)?;
+            self.movers = world.dynamics.iter().map(Mover::new).collect();
+            self.scenario = Arc::new(world);
+        }
         let start = self.scenario.start.position;
         let keep_out = self.config.episode.collision_distance + 0.2;
         for _ in 0..100 {
@@ -236,6 +279,11 @@ impl NavEnv {
         self.done = false;
         self.nearest = self.compute_nearest();
         self.scan();
+        for frame in &mut self.past {
+            frame.copy_from_slice(&self.sectors);
+        }
+        self.past_cursor = 0;
+        self.prev_goal_distance = self.goal_geometry().0;
         self.info.episode += 1;
         self.info = self.make_info(Outcome::Running, Action::default(), RewardTerms::default());
         Ok(())
@@ -259,7 +307,10 @@ impl NavEnv {
                 clearance,
                 min_distance,
                 max_distance,
+                mover_clearance,
             } => {
+                let rule = self.config.goals.mover_clearance.unwrap_or(mover_clearance);
+                let statics = &self.scenario.statics;
                 let a = self.scenario.arena;
                 let (hx, hy) = (a.half_width - clearance, a.half_height - clearance);
                 let min_distance = min_distance.max(2.0 * self.config.episode.goal_tolerance);
@@ -273,7 +324,20 @@ impl NavEnv {
                         if d < min_distance || d > max_distance {
                             continue;
                         }
-                        if self.shapes.iter().all(|s| s.nearest(p).0 >= clearance) {
+                        let clear = match rule {
+                            MoverClearance::Start => {
+                                self.shapes.iter().all(|s| s.nearest(p).0 >= clearance)
+                            }
+                            MoverClearance::Path => {
+                                statics.iter().all(|s| s.nearest(p).0 >= clearance)
+                                    && self
+                                        .scenario
+                                        .dynamics
+                                        .iter()
+                                        .all(|d| d.reach_distance(p) >= clearance + d.radius)
+                            }
+                        };
+                        if clear {
                             return Ok(p);
                         }
                     }
@@ -296,11 +360,25 @@ impl NavEnv {
     fn compute_nearest(&self) -> Nearest {
         let p = self.pose.position();
         let (d, point) = self.scenario.arena.nearest(p);
-        let mut best = Nearest { distance: d, point };
-        for s in &self.shapes {
+        let mut best = Nearest {
+            distance: d,
+            point,
+            contact: Contact::Wall,
+        };
+        let n_static = self.scenario.statics.len();
+        for (i, s) in self.shapes.iter().enumerate() {
             let (d, point) = s.nearest(p);
             if d < best.distance {
-                best = Nearest { distance: d, point };
+                let contact = if i < n_static {
+                    Contact::Static(i)
+                } else {
+                    Contact::Mover(i - n_static)
+                };
+                best = Nearest {
+                    distance: d,
+                    point,
+                    contact,
+                };
             }
         }
         best
@@ -311,6 +389,22 @@ impl NavEnv {
         self.lidar
             .scan(&a, &self.shapes, p, yaw, &mut self.ranges, &mut self.rng);
         self.lidar.sectors(&self.ranges, &mut self.sectors);
+    }
+
+    /// Appends the current sector vector to the history ring.
+    fn remember_scan(&mut self) {
+        if self.past.is_empty() {
+            return;
+        }
+        self.past[self.past_cursor].copy_from_slice(&self.sectors);
+        self.past_cursor = (self.past_cursor + 1) % self.past.len();
+    }
+
+    /// The sector vector of `k` control steps ago (`k` <= history * stride; clamped to the
+    /// episode's first scan).
+    fn scan_ago(&self, k: usize) -> &[Real] {
+        let n = self.past.len();
+        &self.past[(self.past_cursor + n - 1 - k % n) % n]
     }
 
     fn goal_geometry(&self) -> (Real, Real) {
@@ -336,6 +430,7 @@ impl NavEnv {
             goal_angle,
             obstacle_distance: self.nearest.distance,
             obstacle_bearing,
+            contact: self.nearest.contact,
             action,
             outcome,
             reward,
@@ -405,13 +500,17 @@ impl NavEnv {
         self.done = outcome != Outcome::Running;
         self.prev_action = action;
         self.scan();
+        self.remember_scan();
         let (goal_distance, heading_angle) = self.goal_geometry();
+        let progress = self.prev_goal_distance - goal_distance;
+        self.prev_goal_distance = goal_distance;
         let terms = reward(
             &self.config.reward,
             &RewardInput {
                 outcome,
                 heading_angle,
                 goal_distance,
+                progress,
                 obstacle_distance: self.nearest.distance,
                 v: action.v,
                 omega: action.omega,
@@ -427,20 +526,39 @@ impl NavEnv {
     }
 
     /// Writes the normalised observation into `out` (length [`NavEnv::obs_dim`]):
-    /// `sectors` LiDAR minima / `range_max` in [0, 1], goal distance / arena diagonal in [0, 1],
-    /// heading angle / pi in (-1, 1], previous v / v_max in [0, 1], previous omega / omega_max in [-1, 1].
+    /// `sectors` LiDAR minima / `range_max` in [0, 1], goal distance / the scale of
+    /// `observation.goal_norm` (arena diagonal or a constant) clipped to [0, 1], heading angle / pi
+    /// in (-1, 1], previous v / v_max in [0, 1], previous omega / omega_max in [-1, 1]; then, with
+    /// `observation.history = K`, K past sector vectors (or their differences to now), newest
+    /// first, `history_stride` steps apart. Before an episode's first K strides the oldest scans
+    /// repeat its first.
     pub fn observe(&self, out: &mut [Real]) {
         let n = self.sectors.len();
-        debug_assert_eq!(out.len(), n + 4);
+        let o = &self.config.observation;
+        debug_assert_eq!(out.len(), o.obs_dim(n));
         let max = self.config.lidar.range_max;
         for (o, s) in out.iter_mut().zip(&self.sectors) {
             *o = s / max;
         }
         let (d, alpha) = self.goal_geometry();
-        out[n] = (d / self.scenario.diagonal()).min(1.0);
+        let scale = match o.goal_norm {
+            GoalNorm::Diagonal => self.scenario.diagonal(),
+            GoalNorm::Constant => o.goal_distance_scale,
+        };
+        out[n] = (d / scale).min(1.0);
         out[n + 1] = alpha / PI;
         out[n + 2] = self.prev_action.v / self.config.robot.v_max;
         out[n + 3] = self.prev_action.omega / self.config.robot.omega_max;
+        for k in 1..=o.history {
+            let past = self.scan_ago(k * o.history_stride);
+            let row = &mut out[n + 4 + (k - 1) * n..n + 4 + k * n];
+            for ((x, p), now) in row.iter_mut().zip(past).zip(&self.sectors) {
+                *x = match o.history_mode {
+                    HistoryMode::Frames => p / max,
+                    HistoryMode::Delta => (now - p) / max,
+                };
+            }
+        }
     }
 
     /// The observation as a new vector.

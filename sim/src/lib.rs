@@ -7,6 +7,7 @@
 //! # Layout
 //! - [`config`]: robot, LiDAR, episode and reward settings (TOML, defaults written once).
 //! - [`scenario`]: worlds as TOML data, validated; the paper's four built in.
+//! - [`generator`]: procedural training worlds (a scenario kind), the solvability check.
 //! - [`geometry`]: shapes and their queries (parry2d ray casts, nearest point, angular span).
 //! - [`lidar`]: ray casting with angular culling, sector reduction.
 //! - `motion`: closed-form paths and random walks of the moving cylinders.
@@ -30,6 +31,7 @@ pub mod analysis;
 pub mod config;
 pub mod env;
 pub mod error;
+pub mod generator;
 pub mod geometry;
 pub mod lidar;
 mod motion;
@@ -38,8 +40,11 @@ pub mod reward;
 pub mod scenario;
 pub mod vec_env;
 
-pub use config::{EnvConfig, EpisodeConfig, LidarConfig, RewardConfig, RobotConfig};
-pub use env::{Action, NavEnv, Pose, Step, StepInfo};
+pub use config::{
+    EnvConfig, EpisodeConfig, GoalNorm, HistoryMode, LidarConfig, MoverClearance,
+    ObservationConfig, RewardConfig, RobotConfig,
+};
+pub use env::{Action, Contact, NavEnv, Pose, Step, StepInfo};
 pub use error::{Result, SimError};
 pub use geometry::{Arena, Real, Shape};
 pub use reward::{Outcome, RewardTerms};

@@ -61,6 +61,8 @@ pub struct RewardInput {
     pub heading_angle: Real,
     /// Goal distance `d_g`, m.
     pub goal_distance: Real,
+    /// Progress towards the goal this step, `d_{t-1} - d_t`, m.
+    pub progress: Real,
     /// Nearest obstacle distance `d_t`, m.
     pub obstacle_distance: Real,
     /// Linear velocity `v` commanded this step, m/s.
@@ -83,7 +85,7 @@ pub fn reward(cfg: &RewardConfig, x: &RewardInput) -> RewardTerms {
         cfg.goal_far_coef * (1.0 - dg)
     } else {
         cfg.goal_near_coef * (1.0 - dg)
-    };
+    } + cfg.goal_progress_coef * x.progress;
     let (d, big_d) = (x.obstacle_distance, cfg.obstacle_threshold);
     let obstacle_distance = if d < big_d {
         -cfg.obstacle_near_coef * ((2.0 * big_d - d) / big_d)

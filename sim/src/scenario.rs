@@ -28,13 +28,22 @@
 //! waypoints = [[-1.0, 0.0], [1.0, 0.0], [1.0, 1.0]]
 //! random_phase = true               # start each episode at a random point of the path
 //! ```
+//!
+//! `goals.mover_clearance = "start"` (default, the original rule) keeps a sampled goal clear of
+//! the movers where they are at t = 0; `"path"` keeps it clear of their whole path or region.
+//!
+//! A file with a `[generator]` table instead describes a procedural world family: every episode
+//! draws a new world from it (see [`crate::generator`]).
 
 use std::path::Path;
+use std::sync::Arc;
 
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
+use crate::config::MoverClearance;
 use crate::error::{Result, SimError, invalid};
+use crate::generator::{Generator, GeneratorFile};
 use crate::geometry::{Arena, Real, Shape};
 
 /// Names of the built-in scenarios, in the order of the paper.
@@ -95,6 +104,7 @@ struct GoalsFile {
     clearance: Option<Real>,
     min_distance: Option<Real>,
     max_distance: Option<Real>,
+    mover_clearance: Option<MoverClearance>,
     points: Option<Vec<[Real; 2]>>,
     order: Option<GoalOrder>,
 }
@@ -177,6 +187,8 @@ pub enum Goals {
         min_distance: Real,
         /// Maximum distance from the start.
         max_distance: Real,
+        /// Which mover positions the goal keeps `clearance` from.
+        mover_clearance: MoverClearance,
     },
     /// From a fixed list.
     List {
@@ -247,6 +259,10 @@ pub struct Scenario {
     pub statics: Vec<Shape>,
     /// Moving cylinders.
     pub dynamics: Vec<DynamicObstacle>,
+    /// A procedural scenario: every episode draws a new world from this generator (the fields
+    /// above then hold the world drawn with seed 0, for rendering and inspection).
+    #[serde(skip)]
+    pub generator: Option<Arc<Generator>>,
 }
 
 struct Checker<'a> {
@@ -336,6 +352,15 @@ impl Scenario {
 
     /// Parses and validates a scenario; `origin` names the document in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
+        let parse_err = |e: toml::de::Error| SimError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        };
+        let value: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        if value.contains_key("generator") {
+            let file: GeneratorFile = toml::from_str(text).map_err(parse_err)?;
+            return Generator::from_file(file, origin);
+        }
         let file: ScenarioFile = toml::from_str(text).map_err(|e| SimError::Parse {
             origin: origin.to_owned(),
             message: e.to_string(),
@@ -477,6 +502,7 @@ impl Scenario {
                     clearance,
                     min_distance,
                     max_distance,
+                    mover_clearance: file.goals.mover_clearance.unwrap_or(MoverClearance::Start),
                 }
             }
             GoalMode::List => {
@@ -603,6 +629,7 @@ impl Scenario {
             goals,
             statics,
             dynamics,
+            generator: None,
         })
     }
 
@@ -612,8 +639,47 @@ impl Scenario {
     }
 }
 
+impl DynamicObstacle {
+    /// Distance from `p` to the nearest point its centre can ever occupy: its whole path
+    /// (path motions) or its region (random walks).
+    pub fn reach_distance(&self, p: Point2<Real>) -> Real {
+        match &self.motion {
+            Motion::Loop { waypoints } | Motion::BackAndForth { waypoints } => {
+                let closed = matches!(self.motion, Motion::Loop { .. });
+                let n = if closed {
+                    waypoints.len()
+                } else {
+                    waypoints.len() - 1
+                };
+                (0..n)
+                    .map(|k| {
+                        segment_distance(p, waypoints[k], waypoints[(k + 1) % waypoints.len()])
+                    })
+                    .fold(Real::INFINITY, Real::min)
+            }
+            Motion::RandomWalk { min, max, .. } => {
+                let dx = (min.x - p.x).max(p.x - max.x).max(0.0);
+                let dy = (min.y - p.y).max(p.y - max.y).max(0.0);
+                dx.hypot(dy)
+            }
+        }
+    }
+}
+
+/// Distance from `p` to the segment `a`-`b`.
+pub fn segment_distance(p: Point2<Real>, a: Point2<Real>, b: Point2<Real>) -> Real {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm()
+}
+
 /// Index of a static shape that a disk of `radius` sweeping from `a` to `b` would overlap.
-fn segment_hits_static(
+pub(crate) fn segment_hits_static(
     a: Point2<Real>,
     b: Point2<Real>,
     radius: Real,

@@ -15,6 +15,7 @@ pub const LAYOUT: ObsLayout = ObsLayout {
     v_max: 0.5,
     omega_max: 2.0,
     dt: 0.1,
+    history: 0,
 };
 
 /// Observation length of [`LAYOUT`].

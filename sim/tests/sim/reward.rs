@@ -12,6 +12,7 @@ fn terms(outcome: Outcome, alpha: f32, dg: f32, dt: f32, v: f32, omega: f32) -> 
             outcome,
             heading_angle: alpha,
             goal_distance: dg,
+            progress: 0.0,
             obstacle_distance: dt,
             v,
             omega,
@@ -170,4 +171,32 @@ fn env_step_reward_matches_hand_computation() {
             "{case}: Step::reward is the total"
         );
     }
+}
+
+#[test]
+fn progress_term_pays_for_approaching_and_nothing_for_waiting() {
+    let cfg = RewardConfig {
+        goal_far_coef: 0.0,
+        goal_near_coef: 0.0,
+        goal_progress_coef: 100.0,
+        ..RewardConfig::default()
+    };
+    let at = |progress: f32| {
+        reward(
+            &cfg,
+            &RewardInput {
+                outcome: Outcome::Running,
+                heading_angle: 0.0,
+                goal_distance: 4.4,
+                progress,
+                obstacle_distance: 2.0,
+                v: 0.3,
+                omega: 0.0,
+            },
+        )
+        .goal_distance
+    };
+    assert_close(at(0.03), 3.0, 1e-4, "0.03 m closer");
+    assert_close(at(0.0), 0.0, 1e-6, "waiting");
+    assert_close(at(-0.02), -2.0, 1e-4, "0.02 m away");
 }
