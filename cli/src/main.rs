@@ -103,9 +103,9 @@ enum Command {
     Status(status::StatusArgs),
     /// Writes a private CA and a server certificate for `--tls-*` (or a Kubernetes TLS Secret).
     Certs(status::CertsArgs),
-    /// Evaluates a policy file on the test environments (100 episodes x 3 repeats by default).
+    /// Evaluates a policy file on a fixed evaluation set per scenario (500 episodes by default).
     Eval(eval::EvalArgs),
-    /// Builds paper Tables 2 and 3 from several `eval` outputs.
+    /// Builds paper Tables 2 and 3, the validation or the ablation table from `eval` outputs (seeds aggregated).
     Report(eval::ReportArgs),
     /// Renders the learning curves of a run directory to curves.png.
     Curves {

@@ -53,12 +53,9 @@ pub struct RunArgs {
     /// Run directory; an existing one is resumed from its checkpoints.
     #[arg(long, default_value = "runs/distributed")]
     pub out: PathBuf,
-    /// Episodes per environment for the final evaluation (0 = skip it).
-    #[arg(long, default_value_t = 100)]
+    /// Episodes of the fixed evaluation set per environment for the final evaluation (0 = skip it).
+    #[arg(long, default_value_t = 500)]
     pub eval_episodes: usize,
-    /// Repeats of the final evaluation.
-    #[arg(long, default_value_t = 3)]
-    pub eval_repeats: usize,
     /// Threads of each process's libtorch (1 suits a 2-core machine).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -287,8 +284,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
             policy,
             scenarios: vec!["env1".into(), "env2".into(), "env3".into()],
             episodes: args.eval_episodes,
-            repeats: args.eval_repeats,
             seed: 1000,
+            mover_clearance: None,
             config: Some(env_path),
             out: out.join("eval"),
             label: None,

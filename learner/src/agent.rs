@@ -97,6 +97,35 @@ pub struct UpdateStats {
     pub alpha: Option<f64>,
     /// SAC policy entropy estimate `-E[log pi]`.
     pub entropy: Option<f64>,
+    /// Mean per-sample norm of the gradient of the Q term of the actor loss with respect to the
+    /// action (tanh units); measured every [`GRAD_LOG_EVERY`]-th update, so that the scale of the
+    /// regulariser against Q is shown, not guessed.
+    pub grad_q: Option<f64>,
+    /// The same for the weighted regulariser `Loss_ACR` (ACR-TD3).
+    pub grad_acr: Option<f64>,
+    /// The same for `lambda_sm L_sm`.
+    pub grad_smooth: Option<f64>,
+    /// The same for `lambda_sa L_sa`.
+    pub grad_obstacle: Option<f64>,
+    /// The same for `lambda_ac L_ac`.
+    pub grad_boundary: Option<f64>,
+}
+
+/// Updates between two measurements of the actor-loss gradients per term.
+pub const GRAD_LOG_EVERY: u64 = 50;
+
+/// Mean over the batch of the norm of each sample's gradient of `loss` (a batch mean) with
+/// respect to the action tensor `a` (`[batch, 2]`).
+fn action_grad_norm(loss: &Tensor, a: &Tensor) -> f64 {
+    let n = a.size()[0] as f64;
+    let g = Tensor::run_backward(&[loss], &[a], true, false);
+    scalar(
+        &(&g[0] * n)
+            .square()
+            .sum_dim_intlist(1, false, Kind::Float)
+            .sqrt()
+            .mean(Kind::Float),
+    )
 }
 
 #[derive(Debug)]
@@ -392,11 +421,24 @@ impl Agent {
             .critics
             .forward_member(0, &batch.obs, &a)
             .mean(Kind::Float);
+        let measure = self.updates.is_multiple_of(GRAD_LOG_EVERY * delay);
+        if measure {
+            stats.grad_q = Some(action_grad_norm(&q_loss, &a));
+        }
         let loss = if self.algo == Algo::AcrTd3 {
             let terms = acr_terms(&batch.obs, &a, &self.layout, &self.cfg.acr);
             stats.acr_smooth = Some(scalar(&terms.smooth));
             stats.acr_obstacle = Some(scalar(&terms.obstacle));
             stats.acr_boundary = Some(scalar(&terms.boundary));
+            if measure {
+                let c = &self.cfg.acr;
+                stats.grad_acr = Some(action_grad_norm(&terms.total, &a));
+                stats.grad_smooth = Some(action_grad_norm(&(&terms.smooth * c.smooth_coef), &a));
+                stats.grad_obstacle =
+                    Some(action_grad_norm(&(&terms.obstacle * c.obstacle_coef), &a));
+                stats.grad_boundary =
+                    Some(action_grad_norm(&(&terms.boundary * c.boundary_coef), &a));
+            }
             &q_loss + &terms.total
         } else {
             q_loss.shallow_clone()

@@ -5,8 +5,8 @@
 use std::sync::Arc;
 
 use acrnav_sim::analysis::SpinDetector;
-use acrnav_sim::{EnvConfig, Outcome, Scenario, VecEnv};
-use serde::Serialize;
+use acrnav_sim::{Contact, EnvConfig, Outcome, Scenario, VecEnv};
+use serde::{Deserialize, Serialize};
 
 use crate::error::LearnerError;
 
@@ -24,6 +24,11 @@ pub struct EpisodeRecord {
     pub time: f32,
     /// Path length in m.
     pub path_length: f32,
+    /// Straight-line start-goal distance in m.
+    pub start_distance: f32,
+    /// What was hit, for a collision.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hit: Option<Contact>,
     /// Undiscounted, unscaled return.
     pub episode_return: f32,
     /// The spin-in-place detector fired.
@@ -36,7 +41,7 @@ pub struct EpisodeRecord {
 }
 
 /// Summary of one set of episodes.
-#[derive(Debug, Clone, Serialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
 pub struct EvalSummary {
     /// Episodes.
     pub episodes: usize,
@@ -44,12 +49,26 @@ pub struct EvalSummary {
     pub success_rate: f64,
     /// Fraction that collided.
     pub collision_rate: f64,
+    /// Fraction that collided with the arena boundary.
+    pub collision_wall_rate: f64,
+    /// Fraction that collided with a static obstacle.
+    pub collision_static_rate: f64,
+    /// Fraction that collided with a moving cylinder.
+    pub collision_mover_rate: f64,
+    /// Collisions per moving cylinder (index in the scenario), for fixed worlds.
+    pub collisions_by_mover: Vec<u32>,
+    /// Standard error of `success_rate` (binomial, `sqrt(p (1 - p) / n)`).
+    pub success_stderr: f64,
     /// Fraction that timed out.
     pub timeout_rate: f64,
     /// Fraction flagged as spinning in place.
     pub spin_rate: f64,
     /// Mean path length of successful episodes, m (NaN if none).
     pub mean_success_path: f64,
+    /// Mean path efficiency of successful episodes: path length / start-goal distance (NaN if none).
+    pub mean_path_efficiency: f64,
+    /// Mean start-goal distance of all episodes, m.
+    pub mean_start_distance: f64,
     /// Mean time to goal of successful episodes, s (NaN if none).
     pub mean_time_to_goal: f64,
     /// Mean return.
@@ -72,13 +91,43 @@ impl EvalSummary {
                 ok.iter().map(|r| f(r)).sum::<f64>() / ok.len() as f64
             }
         };
+        let hit = |f: fn(&Contact) -> bool| {
+            records
+                .iter()
+                .filter(|r| r.hit.as_ref().is_some_and(f))
+                .count() as f64
+                / n
+        };
+        let mut by_mover: Vec<u32> = Vec::new();
+        for r in records {
+            if let Some(Contact::Mover(i)) = r.hit {
+                if by_mover.len() <= i {
+                    by_mover.resize(i + 1, 0);
+                }
+                by_mover[i] += 1;
+            }
+        }
+        let p = frac(Outcome::Success);
         Self {
             episodes: records.len(),
-            success_rate: frac(Outcome::Success),
+            success_rate: p,
+            success_stderr: (p * (1.0 - p) / n).sqrt(),
             collision_rate: frac(Outcome::Collision),
+            collision_wall_rate: hit(|c| matches!(c, Contact::Wall)),
+            collision_static_rate: hit(|c| matches!(c, Contact::Static(_))),
+            collision_mover_rate: hit(|c| matches!(c, Contact::Mover(_))),
+            collisions_by_mover: by_mover,
             timeout_rate: frac(Outcome::Timeout),
             spin_rate: records.iter().filter(|r| r.spun).count() as f64 / n,
             mean_success_path: mean(&|r| f64::from(r.path_length)),
+            mean_path_efficiency: mean(&|r| {
+                f64::from(r.path_length) / f64::from(r.start_distance.max(1e-6))
+            }),
+            mean_start_distance: records
+                .iter()
+                .map(|r| f64::from(r.start_distance))
+                .sum::<f64>()
+                / n,
             mean_time_to_goal: mean(&|r| f64::from(r.time)),
             mean_return: records
                 .iter()
@@ -91,6 +140,11 @@ impl EvalSummary {
 
 /// Runs `episodes` episodes of `scenario` (environment `i` seeded from `(seed, i)`) with the
 /// deterministic policy `act` (maps row-major observations to tanh actions).
+///
+/// The episode set is fixed by `(scenario, config, episodes, seed)`: each environment runs only
+/// its first episode, whose start heading, goal, mover phases (and, for a generator, world) are
+/// drawn at reset before any action, and whose random walkers draw the same numbers every step
+/// whatever the robot does. Every policy evaluated with the same arguments meets the same episodes.
 pub fn evaluate(
     scenario: Arc<Scenario>,
     config: Arc<EnvConfig>,
@@ -115,6 +169,7 @@ pub fn evaluate(
             d
         })
         .collect();
+    let start_distance: Vec<f32> = venv.envs().iter().map(|e| e.info().goal_distance).collect();
     let mut returns = vec![0.0f32; episodes];
     let mut records: Vec<Option<EpisodeRecord>> = vec![None; episodes];
     let mut physical = vec![0.0f32; 2 * episodes];
@@ -145,6 +200,8 @@ pub fn evaluate(
                     steps: info.step,
                     time: info.time,
                     path_length: d.path_length(),
+                    start_distance: start_distance[i],
+                    hit: (info.outcome == Outcome::Collision).then_some(info.contact),
                     episode_return: returns[i],
                     spun: d.report().spun,
                     goal: info.goal,

@@ -719,7 +719,7 @@ impl Trainer {
                 Some(v.iter().sum::<f64>() / v.len() as f64)
             }
         };
-        let fields: [(&str, &StatFn); 10] = [
+        let fields: [(&str, &StatFn); 15] = [
             ("critic_loss", &|s| Some(s.critic_loss)),
             ("q_mean", &|s| Some(s.q_mean)),
             ("target_mean", &|s| Some(s.target_mean)),
@@ -730,6 +730,11 @@ impl Trainer {
             ("acr_boundary", &|s| s.acr_boundary),
             ("alpha", &|s| s.alpha),
             ("entropy", &|s| s.entropy),
+            ("grad_q", &|s| s.grad_q),
+            ("grad_acr", &|s| s.grad_acr),
+            ("grad_smooth", &|s| s.grad_smooth),
+            ("grad_obstacle", &|s| s.grad_obstacle),
+            ("grad_boundary", &|s| s.grad_boundary),
         ];
         for (name, f) in fields {
             if let Some(v) = mean_of(f) {

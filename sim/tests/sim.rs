@@ -8,10 +8,14 @@
 mod common;
 #[path = "sim/determinism.rs"]
 mod determinism;
+#[path = "sim/generator.rs"]
+mod generator;
 #[path = "sim/kinematics.rs"]
 mod kinematics;
 #[path = "sim/lidar.rs"]
 mod lidar;
+#[path = "sim/observation.rs"]
+mod observation;
 #[path = "sim/policy.rs"]
 mod policy;
 #[path = "sim/props.rs"]

@@ -221,6 +221,11 @@ pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
 
 /// A small, fast training config for 3 actors.
 pub fn write_config(dir: &Path, actors: usize) -> PathBuf {
+    write_config_with(dir, actors, "")
+}
+
+/// [`write_config`] with `extra` TOML appended (e.g. an `[env.observation]` section).
+pub fn write_config_with(dir: &Path, actors: usize, extra: &str) -> PathBuf {
     let text = format!(
         r#"
 algo = "acr-td3"
@@ -242,6 +247,7 @@ batch_transitions = 16
 publish_every = 5
 prefetch = 2
 max_ahead_steps = 200
+{extra}
 "#
     );
     let p = dir.join("config.toml");
@@ -251,6 +257,12 @@ max_ahead_steps = 200
 
 /// Replay-server arguments for a test run.
 pub fn replay_args(dir: &Path, run: &str, actors: usize) -> Vec<String> {
+    replay_args_dim(dir, run, actors, 44)
+}
+
+/// [`replay_args`] for observations of `obs_dim` floats.
+pub fn replay_args_dim(dir: &Path, run: &str, actors: usize, obs_dim: usize) -> Vec<String> {
+    let obs_dim = obs_dim.to_string();
     [
         "--listen",
         "127.0.0.1:0",
@@ -259,7 +271,7 @@ pub fn replay_args(dir: &Path, run: &str, actors: usize) -> Vec<String> {
         "--run",
         run,
         "--obs-dim",
-        "44",
+        &obs_dim,
         "--act-dim",
         "2",
         "--capacity",

@@ -12,8 +12,8 @@ use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 
 use super::common::{
-    Proc, actor_args, eventually, get, learner_args, replay_args, rt, run_name, stats, wait_addr,
-    write_config,
+    Proc, actor_args, eventually, get, learner_args, replay_args_dim, rt, run_name, stats,
+    wait_addr, write_config_with,
 };
 
 const ACTORS: usize = 3;
@@ -36,17 +36,38 @@ async fn serving(addr: &str) -> bool {
 
 #[test]
 fn two_shm_actors_and_one_grpc_actor_train_a_learner() {
+    system_run("sys", "", 44);
+}
+
+/// The stacked observation (two LiDAR history deltas and the constant goal normalisation) flows
+/// through both transports, the replay buffer, the learner and the policy file without any code
+/// knowing its shape: 40 * 3 + 4 = 124 floats.
+#[test]
+fn stacked_observation_flows_through_both_transports() {
+    system_run(
+        "stk",
+        "[env.observation]\ngoal_norm = \"constant\"\nhistory = 2\nhistory_stride = 3\n",
+        124,
+    );
+}
+
+fn system_run(tag: &str, extra: &str, obs_dim: usize) {
     let mut dir = tempfile::tempdir().expect("temp dir");
     if std::env::var_os("ACRNAV_KEEP_TEST_DIRS").is_some() {
         dir.disable_cleanup(true);
         eprintln!("keeping {}", dir.path().display());
     }
     let d = dir.path();
-    let run = run_name("sys");
-    let cfg = write_config(d, ACTORS);
+    let run = run_name(tag);
+    let cfg = write_config_with(d, ACTORS, extra);
     let rt = rt();
 
-    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, ACTORS), d, "replay");
+    let mut replay = Proc::spawn(
+        "replay-server",
+        &replay_args_dim(d, &run, ACTORS, obs_dim),
+        d,
+        "replay",
+    );
     let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
     let mut learner = Proc::spawn(
         "learner",
@@ -130,9 +151,12 @@ fn two_shm_actors_and_one_grpc_actor_train_a_learner() {
             .expect("sample")
             .into_inner()
     });
-    assert_eq!((batch.obs_dim, batch.act_dim, batch.count), (44, 2, 64));
-    assert_eq!(batch.obs.len(), 64 * 44);
-    assert_eq!(batch.next_obs.len(), 64 * 44);
+    assert_eq!(
+        (batch.obs_dim as usize, batch.act_dim, batch.count),
+        (obs_dim, 2, 64)
+    );
+    assert_eq!(batch.obs.len(), 64 * obs_dim);
+    assert_eq!(batch.next_obs.len(), 64 * obs_dim);
     assert_eq!(batch.actions.len(), 64 * 2);
     assert!(
         batch
@@ -157,7 +181,7 @@ fn two_shm_actors_and_one_grpc_actor_train_a_learner() {
     assert!(
         batch
             .obs
-            .chunks(44)
+            .chunks(obs_dim)
             .all(|o| o[..40].iter().any(|v| *v > 0.0))
     );
 
@@ -212,6 +236,14 @@ fn two_shm_actors_and_one_grpc_actor_train_a_learner() {
         d.join("run/policy.safetensors").exists(),
         "no policy at exit"
     );
+    // The policy file carries the simulator settings it was trained with.
+    let policy =
+        acrnav_learner::PolicyNet::load(&d.join("run/policy.safetensors")).expect("policy");
+    assert_eq!(policy.layout().obs_dim(), obs_dim);
+    let env = policy
+        .env_config()
+        .expect("the policy carries its env config");
+    assert_eq!(env.observation.obs_dim(env.lidar.sectors), obs_dim);
     assert!(replay.terminate(), "the replay-server did not exit cleanly");
     let cleanup = acrnav_proto::shm::cleanup_stale(&run).expect("iceoryx2 node listing");
     assert_eq!(cleanup.removed, 0, "stale iceoryx2 nodes were left behind");

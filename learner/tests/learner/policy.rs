@@ -219,3 +219,35 @@ fn policy_bytes_equal_the_file_and_load_from_memory() {
         "error does not name the source: {err}"
     );
 }
+
+#[test]
+fn a_policy_carries_its_env_config_and_refuses_another_observation() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("policy.safetensors");
+    let mut env = EnvConfig::default();
+    env.observation.goal_norm = acrnav_sim::GoalNorm::Constant;
+    env.reward.goal_progress_coef = 50.0;
+    let mut agent = trained(Algo::Td3, 7);
+    agent.set_env_config(env.clone());
+    agent.export_policy(&path).expect("export");
+    let policy = load(&path).expect("load");
+    assert_eq!(policy.env_config(), Some(&env));
+    policy.check_env(&env).expect("its own settings fit");
+    // Another reward fits (it does not change what the policy reads) ...
+    let mut other_reward = env.clone();
+    other_reward.reward.goal_progress_coef = 0.0;
+    policy
+        .check_env(&other_reward)
+        .expect("reward is not observed");
+    // ... another observation does not, and the error says what differs.
+    let err = policy
+        .check_env(&EnvConfig::default())
+        .expect_err("diagonal normalisation is another observation");
+    assert!(err.to_string().contains("env.observation"), "{err}");
+    // A file written without settings stands for the defaults.
+    let bare = dir.path().join("bare.safetensors");
+    trained(Algo::Td3, 8).export_policy(&bare).expect("export");
+    let bare = load(&bare).expect("load");
+    assert_eq!(bare.env_config(), None);
+    assert_eq!(bare.trained_env_config(), EnvConfig::default());
+}
