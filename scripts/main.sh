@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The main job, from a fresh clone: setup (idempotent), release build, then the distributed
 # training run on this machine: replay-server, learner and 2 actor-workers as separate processes
-# over iceoryx2 shared memory (configs/repro.toml: ACR-TD3, 500k environment steps), one progress
+# over iceoryx2 shared memory (configs/nav.toml, the navigation recipe: ACR-TD3 on procedural
+# worlds, 600k environment steps; configs/repro.toml is the paper-protocol arm), one progress
 # display, run directory runs/distributed (resumed if it exists), then the evaluation of the final
-# policy on env1-3 (100 episodes x 3 repeats). Ctrl-C stops every process with final checkpoints.
+# policy on env1-3 (fixed set of 500 episodes each). Ctrl-C stops every process with final checkpoints.
 # Extra arguments go to `acrnav run` (e.g. --actors 4 --transport grpc --minutes 30 --out DIR).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -12,4 +13,4 @@ cd "$root"
 cargo build --release --locked --workspace --bins
 # libgomp spin-waits by default, which starves the other processes on a small machine.
 export OMP_WAIT_POLICY=PASSIVE
-./target/release/acrnav run --config configs/repro.toml "$@"
+./target/release/acrnav run --config configs/nav.toml "$@"

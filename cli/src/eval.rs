@@ -48,6 +48,11 @@ pub struct EvalArgs {
     /// from the policy's is refused.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Accept a `--config` whose observation differs from the policy's: only to measure what an
+    /// observation change does to a trained policy (e.g. reading test goals at the training
+    /// arena's scale with `goal_norm = "constant"`).
+    #[arg(long)]
+    pub allow_observation_change: bool,
     /// Goal rule of the test protocol for every scenario: `start` (goals clear of the movers
     /// where they are at t = 0, the original rule) or `path` (clear of their whole path or
     /// region). Default: each scenario's own `goals.mover_clearance` (env1-3: start).
@@ -135,9 +140,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let (mut env, env_source) = match &args.config {
         Some(path) => {
             let env = crate::load_config(Some(path))?;
-            policy
-                .check_env(&env)
-                .with_context(|| format!("checking {} against the policy", path.display()))?;
+            if !args.allow_observation_change {
+                policy
+                    .check_env(&env)
+                    .with_context(|| format!("checking {} against the policy", path.display()))?;
+            }
             (env, path.display().to_string())
         }
         None => match policy.env_config() {

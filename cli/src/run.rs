@@ -287,6 +287,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             seed: 1000,
             mover_clearance: None,
             config: Some(env_path),
+            allow_observation_change: false,
             out: out.join("eval"),
             label: None,
         })?;

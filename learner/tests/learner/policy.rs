@@ -234,7 +234,7 @@ fn a_policy_carries_its_env_config_and_refuses_another_observation() {
     assert_eq!(policy.env_config(), Some(&env));
     policy.check_env(&env).expect("its own settings fit");
     // Another reward fits (it does not change what the policy reads) ...
-    let mut other_reward = env.clone();
+    let mut other_reward = env;
     other_reward.reward.goal_progress_coef = 0.0;
     policy
         .check_env(&other_reward)

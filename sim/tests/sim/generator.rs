@@ -38,7 +38,7 @@ fn every_generated_world_is_valid_and_solvable() {
     let g = generator();
     let spec = g.generator.as_ref().expect("generator").spec.clone();
     let config = Arc::new(EnvConfig::default());
-    let mut env = NavEnv::new(g.clone(), config.clone(), 11).expect("env");
+    let mut env = NavEnv::new(g, config, 11).expect("env");
     let mut distances = Vec::new();
     let mut movers = 0;
     for episode in 0..300 {

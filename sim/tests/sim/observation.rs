@@ -129,7 +129,7 @@ fn a_collision_names_what_was_hit() {
         (2.5, 1.5),
         "[[static]]\nshape = \"box\"\ncenter = [0.0, 0.0]\nsize = [0.4, 0.4]\n",
     ));
-    let mut env = NavEnv::new(s.clone(), cfg(|_| {}), 0).expect("env");
+    let mut env = NavEnv::new(s, cfg(|_| {}), 0).expect("env");
     let mut last = None;
     for _ in 0..100 {
         let st = env

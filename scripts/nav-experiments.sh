@@ -1,0 +1,120 @@
+#!/usr/bin/env bash
+# The experiments of the issue "Navigation that works" and the tables made from them.
+#
+#   ./scripts/nav-experiments.sh train NAME CONFIG ALGO SEED   # one run -> runs/NAME, archived
+#   ./scripts/nav-experiments.sh eval DIR LABEL                # evaluate the policy in DIR
+#   ./scripts/nav-experiments.sh tables                        # results/*.md from results/runs
+#   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
+# (`all` is ~35 min per pair of runs on the 2-core machine; a finished run, one with run.json, is
+# not redone.)
+#
+# A run trains with one libtorch thread (two side by side on 2 cores), is evaluated on the fixed
+# evaluation sets (500 episodes per world, eval seed 1000): the validation worlds
+# (scenarios/validation/*.toml) and the generator for tuning; env1-3 twice, with each world's own
+# goal rule (as the worlds stand) and with goals clear of every mover's path (`--mover-clearance
+# path`). Then config, seed, commit, metrics, curves, policy and evals are copied to
+# results/runs/nav/NAME (the replay checkpoint is not: it is regenerable and large).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+bin=./target/release/acrnav
+export OMP_WAIT_POLICY=PASSIVE
+VAL="scenarios/validation/val-corridor.toml,scenarios/validation/val-crowd.toml,scenarios/validation/val-fast.toml,scenarios/validation/val-clutter.toml,scenarios/validation/val-sweep.toml,scenarios/gen-train.toml"
+
+evaluate() { # run dir, label
+  local dir="$1" label="$2"
+  "$bin" eval --policy "$dir/policy.safetensors" --scenarios "$VAL" --label "$label" --out "$dir/eval/val"
+  "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" --out "$dir/eval/test"
+  "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
+    --mover-clearance path --out "$dir/eval/test-path"
+}
+
+archive() { # run dir, archive dir
+  local dir="$1" dst="$2"
+  mkdir -p "$dst"
+  cp "$dir/config.toml" "$dir/metrics.jsonl" "$dir/policy.safetensors" "$dst/"
+  [ -f "$dir/curves.png" ] && cp "$dir/curves.png" "$dst/"
+  [ -f "$dir/run.json" ] && cp "$dir/run.json" "$dst/"
+  rm -rf "$dst/eval"
+  # eval.json and eval.md of every set; the trajectory pictures of the test worlds only (size).
+  for set in val test test-path; do
+    mkdir -p "$dst/eval/$set"
+    cp "$dir/eval/$set/eval.json" "$dir/eval/$set/eval.md" "$dst/eval/$set/"
+  done
+  cp "$dir"/eval/test/*.png "$dst/eval/test/"
+}
+
+# Every run behind the tables: archive NAME, config, algorithm, seed, label.
+RUNS=(
+  "nav/acr-td3-s0 configs/nav.toml acr-td3 0 ACR-TD3"
+  "nav/acr-td3-s1 configs/nav.toml acr-td3 1 ACR-TD3"
+  "nav/acr-td3-s2 configs/nav.toml acr-td3 2 ACR-TD3"
+  "nav/td3-s0 configs/nav.toml td3 0 TD3"
+  "nav/td3-s1 configs/nav.toml td3 1 TD3"
+  "nav/td3-s2 configs/nav.toml td3 2 TD3"
+  "ablations/gdis-acr-td3-s0 configs/ablations/nav-gdis.toml acr-td3 0 ACR-TD3 eq.10-reward"
+  "ablations/light-acr-td3-s0 configs/ablations/nav-acr-light.toml acr-td3 0 ACR-TD3 light-ACR"
+)
+
+one() { # archive name, config, algo, seed, label...
+  local name="$1" config="$2" algo="$3" seed="$4"; shift 4
+  local label="$*" dir="runs/${name//\//-}"
+  "$0" train "${name//\//-}" "$config" "$algo" "$seed"
+  evaluate "$dir" "$label"
+  archive "$dir" "results/runs/$name"
+}
+
+case "${1:-}" in
+  all)
+    # Two runs side by side (one libtorch thread each), then the tables.
+    for ((i = 0; i < ${#RUNS[@]}; i += 2)); do
+      one ${RUNS[i]} > "runs/log-$i.txt" 2>&1 &
+      if [ $((i + 1)) -lt ${#RUNS[@]} ]; then one ${RUNS[i+1]} > "runs/log-$((i+1)).txt" 2>&1; fi
+      wait
+    done
+    "$0" tables
+    ;;
+  train)
+    name="$2" config="$3" algo="$4" seed="$5"
+    dir="runs/$name"
+    mkdir -p runs
+    if [ -f "$dir/run.json" ]; then
+      echo "$dir is finished (run.json); not retrained"
+      exit 0
+    elif [ -f "$dir/checkpoint/trainer.json" ]; then
+      "$bin" train --resume "$dir" --threads 1
+    else
+      rm -rf "$dir"
+      "$bin" train --config "$config" --algo "$algo" --seed "$seed" --threads 1 --out "$dir"
+    fi
+    printf '{"name":"%s","config":"%s","algo":"%s","seed":%s,"commit":"%s"}\n' \
+      "$name" "$config" "$algo" "$seed" "$(git rev-parse HEAD)" > "$dir/run.json"
+    ;;
+  eval)
+    evaluate "$2" "$3"
+    ;;
+  archive)
+    archive "$2" "$3"
+    ;;
+  tables)
+    r=results/runs
+    label_of() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['label'])" "$1"; }
+    # Headline: the recipe, every algorithm with its seeds.
+    "$bin" report --kind test --out results \
+      --note "Recipe configs/nav.toml (600k environment steps per run, fixed evaluation set of 500 episodes per world, eval seed 1000, each world's own goal rule). Paper-protocol arm (configs/repro.toml, 6 x 6 m arena, 500k steps, 1 seed): the rows marked (paper protocol)." \
+      $r/nav/*/eval/test $r/paper/*/eval/test
+    "$bin" report --kind validation --out results \
+      --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
+      $r/nav/*/eval/val $r/paper/*/eval/val
+    "$bin" report --kind ablations --out results \
+      --note "Each label is one recipe; at equal budget (600k environment steps); see results/ablations-notes.md." \
+      $r/nav/*acr-td3*/eval/val $r/ablations/*/eval/val
+    "$bin" report --kind test --out results/test-path \
+      --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
+      $r/nav/*/eval/test-path $r/paper/*/eval/test-path
+    ;;
+  *)
+    echo "usage: $0 train NAME CONFIG ALGO SEED | eval DIR LABEL | archive DIR DST | tables" >&2
+    exit 2
+    ;;
+esac
