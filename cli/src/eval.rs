@@ -588,16 +588,17 @@ fn read_eval(p: &Path) -> Result<EvalFile> {
     Ok(file)
 }
 
-fn provenance(files: &[EvalFile]) -> String {
+fn provenance(files: &[EvalFile], paths: &[PathBuf]) -> String {
     let mut md = String::from(
-        "\n## Evaluations behind this table\n\n| label | train seed | policy | episodes | eval seed | goal rule |\n|---|---|---|---|---|---|\n",
+        "\n## Evaluations behind this table\n\n| label | train seed | eval file | policy evaluated | episodes | eval seed | goal rule |\n|---|---|---|---|---|---|---|\n",
     );
-    for f in files {
+    for (f, p) in files.iter().zip(paths) {
         let _ = writeln!(
             md,
-            "| {} | {} | `{}` | {} | {} | {} |",
+            "| {} | {} | `{}` | `{}` | {} | {} | {} |",
             f.label,
             f.train_seed.map_or("-".into(), |s| s.to_string()),
+            p.display(),
             f.policy,
             f.episodes,
             f.seed,
@@ -638,14 +639,14 @@ pub fn report(args: &ReportArgs) -> Result<()> {
                 &p2,
                 format!(
                     "# Paper Table 2, reproduced\n\n{note}{t2}{}{made_by}",
-                    provenance(&files)
+                    provenance(&files, &args.evals)
                 ),
             )?;
             std::fs::write(
                 &p3,
                 format!(
                     "# Paper Table 3, reproduced\n\n{note}{t3}{}{made_by}",
-                    provenance(&files)
+                    provenance(&files, &args.evals)
                 ),
             )?;
             vec![p2, p3]
@@ -666,7 +667,7 @@ pub fn report(args: &ReportArgs) -> Result<()> {
                 format!(
                     "# {title}\n\n{note}{}{}{made_by}",
                     scenario_table(&groups, title, Some(&val)),
-                    provenance(&files)
+                    provenance(&files, &args.evals)
                 ),
             )?;
             vec![p]

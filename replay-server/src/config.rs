@@ -50,9 +50,11 @@ pub struct ServerConfig {
     pub act_dim: usize,
     /// Transitions stored (FIFO beyond).
     pub capacity: usize,
-    /// Largest accepted insert batch (transitions), gRPC and shared memory alike.
+    /// Largest accepted insert batch (transitions), gRPC and shared memory alike. 8192: 32 times
+    /// a learner batch of 256, and small enough that a full batch of the largest observation the
+    /// simulator makes (16 history frames of 40 sectors, 684 floats) fits `max_message_bytes`.
     pub max_insert_batch: usize,
-    /// Largest sample batch a client may ask for.
+    /// Largest sample batch a client may ask for (8192, for the same reason).
     pub max_sample_batch: usize,
     /// Batches in flight on a `SampleStream` whose request says `prefetch = 0`.
     pub default_prefetch: usize,
@@ -81,8 +83,8 @@ impl Default for ServerConfig {
             obs_dim: 44,
             act_dim: 2,
             capacity: acrnav_replay::DEFAULT_CAPACITY,
-            max_insert_batch: 65_536,
-            max_sample_batch: 65_536,
+            max_insert_batch: 8_192,
+            max_sample_batch: 8_192,
             default_prefetch: 4,
             max_prefetch: 64,
             max_message_bytes: acrnav_proto::MAX_MESSAGE_BYTES,
