@@ -3,7 +3,8 @@
 #  1. ACR-TD3 for 60 minutes of wall-clock training (the issue's target): runs/repro/acr-td3-60min.
 #  2. The four algorithms with one equal budget of environment steps (STEPS, default 500k),
 #     configs/repro.toml, two runs side by side with one libtorch thread each (2 cores).
-#  3. Each policy evaluated on env1-3, 100 episodes x 3 repeats; the tables built from those.
+#  3. Each policy evaluated on the fixed evaluation sets (scripts/nav-experiments.sh), archived
+#     under results/runs/paper/, and the tables rebuilt with the recipe's runs.
 # Every run can be interrupted (Ctrl-C checkpoints) and continued with the same command: a run
 # directory that already holds a checkpoint is resumed.
 #   STEPS=500000 SEED=0 ./scripts/reproduce.sh
@@ -11,7 +12,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 ./scripts/setup.sh
-cargo build --release --locked -p acrnav
+cargo build --release --locked --workspace --bins
 bin=./target/release/acrnav
 steps="${STEPS:-500000}"
 seed="${SEED:-0}"
@@ -37,10 +38,14 @@ train runs/repro/ddpg --algo ddpg --steps "$steps" > runs/repro/ddpg.log 2>&1
 wait
 train runs/repro/sac --algo sac --steps "$steps" > runs/repro/sac.log 2>&1
 
-for a in acr-td3 td3 ddpg sac; do
-  "$bin" eval --policy "runs/repro/$a/policy.safetensors" --out "results/eval/$a" --episodes 100 --repeats 3
+# Evaluate on the fixed sets and archive as the paper-protocol arm of the tables
+# (results/runs/paper/<algo>); then every table, with the navigation recipe's runs
+# (scripts/nav-experiments.sh all trains those).
+for a in acr-td3:ACR-TD3 td3:TD3 ddpg:DDPG sac:SAC; do
+  d=${a%%:*} label=${a##*:}
+  dst="results/runs/paper/$d"
+  [ "$d" = acr-td3 ] && dst=results/runs/paper/acr-td3-500k
+  ./scripts/nav-experiments.sh eval "runs/repro/$d" "$label (paper protocol)"
+  ./scripts/nav-experiments.sh archive "runs/repro/$d" "$dst"
 done
-"$bin" eval --policy runs/repro/acr-td3-60min/policy.safetensors --out results/eval/acr-td3-60min \
-  --episodes 100 --repeats 3 --label "ACR-TD3 (60 min)"
-"$bin" report results/eval/acr-td3 results/eval/td3 results/eval/ddpg results/eval/sac \
-  results/eval/acr-td3-60min --out results
+./scripts/nav-experiments.sh tables
