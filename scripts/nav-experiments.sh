@@ -85,10 +85,12 @@ case "${1:-}" in
       "$bin" train --resume "$dir" --threads 1
     else
       rm -rf "$dir"
+      mkdir -p "$dir"
+      git rev-parse HEAD > "$dir/commit-at-launch"
       "$bin" train --config "$config" --algo "$algo" --seed "$seed" --threads 1 --out "$dir"
     fi
     printf '{"name":"%s","config":"%s","algo":"%s","seed":%s,"commit":"%s"}\n' \
-      "$name" "$config" "$algo" "$seed" "$(git rev-parse HEAD)" > "$dir/run.json"
+      "$name" "$config" "$algo" "$seed" "$(cat "$dir/commit-at-launch" 2>/dev/null || git rev-parse HEAD)" > "$dir/run.json"
     ;;
   eval)
     evaluate "$2" "$3"
@@ -102,7 +104,7 @@ case "${1:-}" in
     # Headline: the recipe, every algorithm with its seeds.
     "$bin" report --kind test --out results \
       --note "Recipe configs/nav.toml (600k environment steps per run, fixed evaluation set of 500 episodes per world, eval seed 1000, each world's own goal rule). Paper-protocol arm (configs/repro.toml, 6 x 6 m arena, 500k steps, 1 seed): the rows marked (paper protocol)." \
-      $r/nav/*/eval/test $r/paper/*/eval/test
+      $r/nav/*/eval/test $r/ablations/*/eval/test $r/paper/*/eval/test
     "$bin" report --kind validation --out results \
       --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
       $r/nav/*/eval/val $r/paper/*/eval/val
@@ -111,7 +113,19 @@ case "${1:-}" in
       $r/nav/*acr-td3*/eval/val $r/ablations/*/eval/val
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
-      $r/nav/*/eval/test-path $r/paper/*/eval/test-path
+      $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
+    # The goal-normalisation fix on the paper-protocol policies, without retraining.
+    for d in $r/paper/*/; do
+      [ -f "$d/eval/test/eval.json" ] || continue
+      label="$(label_of "$d/eval/test/eval.json"), goals at training scale"
+      "$bin" eval --policy "$d/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
+        --config configs/eval/goal-scale-train-diagonal.toml --allow-observation-change \
+        --out "$d/eval/test-goalscale" > /dev/null
+      rm -f "$d"/eval/test-goalscale/*.png
+    done
+    "$bin" report --kind test --out results/test-goalscale \
+      --note "Paper-protocol policies on Env1-3 with test goals read at the training arena's scale (configs/eval/goal-scale-train-diagonal.toml): the goal-normalisation fix without retraining. Compare with the (paper protocol) rows of results/table2.md." \
+      $r/paper/*/eval/test-goalscale
     ;;
   *)
     echo "usage: $0 train NAME CONFIG ALGO SEED | eval DIR LABEL | archive DIR DST | tables" >&2

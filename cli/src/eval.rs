@@ -31,7 +31,7 @@ const DRAWN: usize = 100;
 /// Arguments of `acrnav eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Policy file (`policy.safetensors` of a run, or one under `results/policies/`).
+    /// Policy file (`policy.safetensors` of a run, or one under `results/runs/`).
     #[arg(long)]
     pub policy: PathBuf,
     /// Scenarios (built-in names or files).
