@@ -457,25 +457,10 @@ fn random_point(rng: &mut impl Rng, inner: &Arena) -> Point2<Real> {
 }
 
 fn shape_inside(shape: &Shape, arena: &Arena) -> bool {
-    match *shape {
-        Shape::Circle { center, radius } => arena.contains_disk(center, radius),
-        Shape::Box {
-            center,
-            half,
-            angle,
-        } => {
-            let (sn, cs) = angle.sin_cos();
-            [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
-                .iter()
-                .all(|(sx, sy)| {
-                    let p = center
-                        + Vector2::new(
-                            cs * sx * half.x - sn * sy * half.y,
-                            sn * sx * half.x + cs * sy * half.y,
-                        );
-                    arena.contains_disk(p, 0.0)
-                })
-        }
+    match (*shape, shape.corners()) {
+        (_, Some(corners)) => corners.iter().all(|p| arena.contains_disk(*p, 0.0)),
+        (Shape::Circle { center, radius }, None) => arena.contains_disk(center, radius),
+        (Shape::Box { .. }, None) => unreachable!("a box has corners"),
     }
 }
 

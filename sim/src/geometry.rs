@@ -89,6 +89,29 @@ pub enum Shape {
 }
 
 impl Shape {
+    /// The four corners of a box (`None` for a circle), counter-clockwise from the local
+    /// (-x, -y) corner.
+    pub fn corners(&self) -> Option<[Point2<Real>; 4]> {
+        let Shape::Box {
+            center,
+            half,
+            angle,
+        } = *self
+        else {
+            return None;
+        };
+        let (sn, cs) = angle.sin_cos();
+        Some(
+            [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].map(|(sx, sy)| {
+                center
+                    + Vector2::new(
+                        cs * sx * half.x - sn * sy * half.y,
+                        sn * sx * half.x + cs * sy * half.y,
+                    )
+            }),
+        )
+    }
+
     /// Centre of the shape.
     pub fn center(&self) -> Point2<Real> {
         match *self {

@@ -445,18 +445,8 @@ impl Scenario {
             };
             match shape {
                 Shape::Circle { center, .. } => c.inside(&arena, center, margin, &field)?,
-                Shape::Box {
-                    center,
-                    half,
-                    angle,
-                } => {
-                    let (sn, cs) = angle.sin_cos();
-                    for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-                        let corner = center
-                            + Vector2::new(
-                                cs * sx * half.x - sn * sy * half.y,
-                                sn * sx * half.x + cs * sy * half.y,
-                            );
+                Shape::Box { .. } => {
+                    for corner in shape.corners().expect("a box has corners") {
                         c.inside(&arena, corner, 0.0, &format!("{field} (a corner)"))?;
                     }
                 }
