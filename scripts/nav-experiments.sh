@@ -2,6 +2,7 @@
 # The experiments of the issue "Navigation that works" and the tables made from them.
 #
 #   ./scripts/nav-experiments.sh train NAME CONFIG ALGO SEED   # one run -> runs/NAME, archived
+#   ./scripts/nav-experiments.sh run NAME                      # one entry of RUNS (e.g. nav/sac-s0)
 #   ./scripts/nav-experiments.sh eval DIR LABEL                # evaluate the policy in DIR
 #   ./scripts/nav-experiments.sh tables                        # results/*.md from results/runs
 #   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
@@ -17,7 +18,9 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-bin=./target/release/acrnav
+# ACRNAV_BIN: a frozen copy of the binary, so rebuilding during a session's runs cannot change
+# them; ACRNAV_COMMIT: the commit that binary was built from (default: HEAD).
+bin="${ACRNAV_BIN:-./target/release/acrnav}"
 export OMP_WAIT_POLICY=PASSIVE
 VAL="scenarios/validation/val-corridor.toml,scenarios/validation/val-crowd.toml,scenarios/validation/val-fast.toml,scenarios/validation/val-clutter.toml,scenarios/validation/val-sweep.toml,scenarios/gen-train.toml"
 
@@ -45,6 +48,9 @@ archive() { # run dir, archive dir
 }
 
 # Every run behind the tables: archive NAME, config, algorithm, seed, label.
+# The recipe's ACR-TD3 (nav/acr-td3-s*) was trained as configs/ablations/nav-acr-light.toml, which
+# became configs/nav.toml after its validation numbers; the ACR-TD3 runs at the paper's weights
+# moved to ablations/acr-paper-coef-s* (their archived config.toml is the resolved config).
 RUNS=(
   "nav/acr-td3-s0 configs/nav.toml acr-td3 0 ACR-TD3"
   "nav/acr-td3-s1 configs/nav.toml acr-td3 1 ACR-TD3"
@@ -52,8 +58,15 @@ RUNS=(
   "nav/td3-s0 configs/nav.toml td3 0 TD3"
   "nav/td3-s1 configs/nav.toml td3 1 TD3"
   "nav/td3-s2 configs/nav.toml td3 2 TD3"
+  "nav/sac-s0 configs/nav.toml sac 0 SAC"
+  "nav/sac-s1 configs/nav.toml sac 1 SAC"
+  "nav/sac-s2 configs/nav.toml sac 2 SAC"
+  "nav/ddpg-s0 configs/nav.toml ddpg 0 DDPG"
+  "nav/ddpg-s1 configs/nav.toml ddpg 1 DDPG"
+  "nav/ddpg-s2 configs/nav.toml ddpg 2 DDPG"
+  "ablations/acr-paper-coef-s0 configs/ablations/nav-acr-paper-coef.toml acr-td3 0 ACR-TD3 paper-weights"
+  "ablations/acr-paper-coef-s1 configs/ablations/nav-acr-paper-coef.toml acr-td3 1 ACR-TD3 paper-weights"
   "ablations/gdis-acr-td3-s0 configs/ablations/nav-gdis.toml acr-td3 0 ACR-TD3 eq.10-reward"
-  "ablations/light-acr-td3-s0 configs/ablations/nav-acr-light.toml acr-td3 0 ACR-TD3 light-ACR"
 )
 
 one() { # archive name, config, algo, seed, label...
@@ -86,11 +99,24 @@ case "${1:-}" in
     else
       rm -rf "$dir"
       mkdir -p "$dir"
-      git rev-parse HEAD > "$dir/commit-at-launch"
+      echo "${ACRNAV_COMMIT:-$(git rev-parse HEAD)}" > "$dir/commit-at-launch"
       "$bin" train --config "$config" --algo "$algo" --seed "$seed" --threads 1 --out "$dir"
     fi
     printf '{"name":"%s","config":"%s","algo":"%s","seed":%s,"commit":"%s"}\n' \
       "$name" "$config" "$algo" "$seed" "$(cat "$dir/commit-at-launch" 2>/dev/null || git rev-parse HEAD)" > "$dir/run.json"
+    ;;
+  run)
+    # One entry of RUNS by its archive name: train (or resume), evaluate, archive.
+    for entry in "${RUNS[@]}"; do
+      if [ "${entry%% *}" = "$2" ]; then one $entry; exit 0; fi
+    done
+    echo "no run named $2 in RUNS" >&2
+    exit 2
+    ;;
+  relabel)
+    # Re-evaluate an archived run under a new label (same fixed sets, so the same numbers).
+    evaluate "$2" "$3"
+    rm -f "$2"/eval/val/*.png "$2"/eval/test-path/*.png
     ;;
   eval)
     evaluate "$2" "$3"
@@ -128,7 +154,7 @@ case "${1:-}" in
       $r/paper/*/eval/test-goalscale
     ;;
   *)
-    echo "usage: $0 train NAME CONFIG ALGO SEED | eval DIR LABEL | archive DIR DST | tables" >&2
+    echo "usage: $0 train NAME CONFIG ALGO SEED | run NAME | eval DIR LABEL | relabel DIR LABEL | archive DIR DST | tables | all" >&2
     exit 2
     ;;
 esac
