@@ -94,7 +94,7 @@ case "${1:-}" in
     if [ -f "$dir/run.json" ]; then
       echo "$dir is finished (run.json); not retrained"
       exit 0
-    elif [ -f "$dir/checkpoint/trainer.json" ]; then
+    elif [ -f "$dir/checkpoint/trainer.json" ] || [ -f "$dir/checkpoint.old/trainer.json" ]; then
       "$bin" train --resume "$dir" --threads 1
     else
       rm -rf "$dir"
@@ -140,6 +140,23 @@ case "${1:-}" in
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
+    # The shipped policy: the recipe's ACR-TD3 seed with the best mean validation success (chosen
+    # on the validation worlds, never on env1-3), with its evals.
+    best="$(python3 - "$r"/nav/acr-td3-s*/eval/val/eval.json <<'PY'
+import json, sys
+def mean(p):
+    res = json.load(open(p))["results"]
+    return sum(x["summary"]["success_rate"] for x in res) / len(res)
+print(max(sys.argv[1:], key=mean).split("/eval/")[0])
+PY
+)"
+    rm -rf results/policies/acr-td3-nav
+    mkdir -p results/policies/acr-td3-nav
+    cp "$best/policy.safetensors" "$best/config.toml" "$best/run.json" results/policies/acr-td3-nav/
+    cp -r "$best/eval" results/policies/acr-td3-nav/
+    printf '%s\n' "ACR-TD3, the recipe (configs/nav.toml): the seed with the best mean validation success, from $best." \
+      "Evaluate it anywhere: acrnav eval --policy results/policies/acr-td3-nav/policy.safetensors --scenarios env3" \
+      > results/policies/acr-td3-nav/README.md
     # The goal-normalisation fix on the paper-protocol policies, without retraining.
     for d in $r/paper/*/; do
       [ -f "$d/eval/test/eval.json" ] || continue

@@ -22,7 +22,7 @@ mkdir -p runs/repro
 
 train() { # dir, then train flags
   local dir="$1"; shift
-  if [ -f "$dir/checkpoint/trainer.json" ]; then
+  if [ -f "$dir/checkpoint/trainer.json" ] || [ -f "$dir/checkpoint.old/trainer.json" ]; then
     "$bin" train --resume "$dir" --threads 1 "$@"
   else
     rm -rf "$dir"

@@ -50,12 +50,24 @@ for d in deploy/overlays/*/; do
   [ -f "$d/kustomization.yaml" ] && dirs+=("${d%/}")
 done
 
+# The overlays read the shared token from ./token, which is never in the repository (a token
+# everyone can read is no secret). Render from a copy of deploy/ in which an overlay without one
+# gets a throwaway random token; a token that is there is rendered as it is and checked below
+# (the servers refuse one under 16 bytes or one that reads as a placeholder).
+cp -r deploy "$tmp/deploy"
+for d in "${dirs[@]}"; do
+  if grep -q 'token=token' "$d/kustomization.yaml" 2>/dev/null && [ ! -f "$d/token" ]; then
+    head -c 32 /dev/urandom | base64 | tr -d '\n' > "$tmp/$d/token"
+    log "${d#deploy/}: no ./token (git-ignored; create one for a real cluster); rendered with a throwaway random token"
+  fi
+done
+
 rendered=()
 render_failed=0
 for d in "${dirs[@]}"; do
   label="${d#deploy/}"
   out="$tmp/${label//\//_}.yaml"
-  if "$kubectl" kustomize "$d" >"$out" 2>"$tmp/err"; then
+  if "$kubectl" kustomize "$tmp/$d" >"$out" 2>"$tmp/err"; then
     rendered+=("$label=$out")
   else
     printf 'validate-deploy: FAIL %s: kubectl kustomize %s failed: %s\n' "$label" "$d" "$(cat "$tmp/err")"
@@ -65,6 +77,7 @@ done
 
 rc=0
 python3 - "$k8s_version" "$render_failed" "${rendered[@]}" <<'PY' || rc=$?
+import base64
 import collections
 import re
 import sys
@@ -96,6 +109,12 @@ EXPECT = {
         "absent": [("StatefulSet", "acrnav-learner"), ("Deployment", "acrnav-actor")],
     },
 }
+# The servers' token rule, read from its one definition (ops/src/security.rs).
+_SECURITY_RS = open("ops/src/security.rs").read()
+MIN_TOKEN_BYTES = int(re.search(r"pub const MIN_TOKEN_BYTES: usize = (\d+);", _SECURITY_RS).group(1))
+PLACEHOLDER_WORDS = tuple(re.findall(r'"([^"]+)"', re.search(
+    r"pub const PLACEHOLDER_WORDS: \[&str; \d+\] =\s*\[([^\]]*)\]", _SECURITY_RS).group(1)))
+assert MIN_TOKEN_BYTES > 0 and PLACEHOLDER_WORDS, "token rule not found in ops/src/security.rs"
 TRAIN_KEYS = {"algo", "seed", "scenario", "train", "agent", "env", "distributed"}
 
 
@@ -138,6 +157,17 @@ def check(label, path):
 
     def err(obj, msg):
         errors.append(f"{obj[0]}/{obj[1]}: {msg}")
+
+    # The shared token: the same rule as the servers (ops/src/security.rs, Token::parse).
+    for (kind, name), d in objs.items():
+        if kind == "Secret" and name.startswith("acrnav-token"):
+            raw = (d.get("data") or {}).get("token")
+            token = base64.b64decode(raw).decode("utf-8", "replace").strip() if raw else \
+                ((d.get("stringData") or {}).get("token") or "").strip()
+            if len(token) < MIN_TOKEN_BYTES:
+                err((kind, name), f"the token is {len(token)} bytes; the servers refuse one under {MIN_TOKEN_BYTES}")
+            elif any(w in token.lower() for w in PLACEHOLDER_WORDS):
+                err((kind, name), "the token is a placeholder; the servers refuse it (write a random one: head -c 32 /dev/urandom | base64)")
 
     # 1. The Kubernetes schemas, strict.
     for d in docs:

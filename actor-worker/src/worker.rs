@@ -229,7 +229,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         .with_context(|| format!("binding the monitoring address {}", args.monitor_listen))?;
     let monitor_addr = listener.local_addr()?;
     if let Some(f) = &args.addr_file {
-        acrnav_learner::agent::write_atomic(f, monitor_addr.to_string().as_bytes())?;
+        acrnav_learner::fsio::write_atomic(f, monitor_addr.to_string().as_bytes())?;
     }
     info!(%actor_id, ?transport, %monitor_addr, envs = cfg.distributed.envs_per_actor, "actor-worker starting");
     let (health_reporter, health) = tonic_health::server::health_reporter();

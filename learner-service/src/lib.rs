@@ -9,8 +9,10 @@
 //! the sampling stream, the gRPC servers and the watch streams.
 //!
 //! Resume: `<out>/learner/` holds `agent.safetensors`, `agent.json` and `learner.json` (policy
-//! version, updates), written as one set (`learner.new/`, then two renames; a kill in between
-//! leaves `learner.old/`, which is used). A restarted learner loads them, republishes its policy
+//! version, updates), written as one set through `learner.new/` and `learner.old/`, every step
+//! flushed to disk before the next (`acrnav_learner::fsio::CheckpointDir`: a kill or a power cut
+//! at any point leaves one complete set, which is used); temporary files a crash left behind are
+//! removed at start. A restarted learner loads them, republishes its policy
 //! under the same version, reports what it resumed (`resumed_*` gauges) and continues; what is
 //! lost is the updates since the last checkpoint (`--checkpoint-every-s`, and always at a clean
 //! stop). A failed periodic checkpoint (disk full) is logged and counted
@@ -34,7 +36,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use acrnav_learner::agent::write_atomic;
+use acrnav_learner::fsio::{self, write_atomic};
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, TensorBatch, UpdateStats};
 use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
@@ -153,8 +155,36 @@ struct Shared {
     replay_inserted: AtomicU64,
     waiting_ns: AtomicU64,
     losses: Mutex<Losses>,
-    rate: Mutex<(f64, Option<(Instant, u64)>)>,
+    rate: Mutex<RateMeter>,
     actors: Mutex<HashMap<String, ActorSeen>>,
+}
+
+/// A rate (updates per second) from a monotone counter, over windows of at least
+/// [`RateMeter::WINDOW`]. Invariant: the stamped count never decreases, and a count below the
+/// stamp (a reader that loaded it before another reader stamped) reads as no progress, never as
+/// an underflow.
+#[derive(Debug, Default)]
+struct RateMeter {
+    rate: f64,
+    stamp: Option<(Instant, u64)>,
+}
+
+impl RateMeter {
+    const WINDOW: Duration = Duration::from_millis(500);
+
+    /// The rate after seeing `count` at `now`.
+    fn observe(&mut self, now: Instant, count: u64) -> f64 {
+        let Some((t, u)) = self.stamp else {
+            self.stamp = Some((now, count));
+            return self.rate;
+        };
+        let dt = now.saturating_duration_since(t);
+        if dt >= Self::WINDOW {
+            self.rate = count.saturating_sub(u) as f64 / dt.as_secs_f64();
+            self.stamp = Some((now, count.max(u)));
+        }
+        self.rate
+    }
 }
 
 /// Runs the learner until `shutdown` completes or `max_updates` is reached; always ends with a
@@ -165,8 +195,11 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     let cfg = TrainConfig::from_toml_str(&text, &args.config.display().to_string())?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the run directory {}", args.out.display()))?;
-    let ck_dir = args.out.join("learner");
-    let (mut agent, state) = match load_checkpoint(&ck_dir)? {
+    let stale = fsio::remove_stale_temps(&args.out)?;
+    if stale > 0 {
+        info!(stale, dir = %args.out.display(), "removed temporary files a crash left behind");
+    }
+    let (mut agent, state) = match load_checkpoint(&args.out)? {
         Some((agent, state)) => {
             info!(
                 updates = state.updates,
@@ -281,7 +314,6 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
         policy_tx,
         stop: stop.clone(),
         batches: batch_rx,
-        ck_dir,
         out: args.out.clone(),
         shm: (!args.no_shm).then(|| (args.run.clone(), limits)),
         max_updates: args.max_updates,
@@ -408,7 +440,6 @@ struct TrainThread {
     policy_tx: watch::Sender<Option<Arc<PolicyWeights>>>,
     stop: Arc<AtomicBool>,
     batches: std::sync::mpsc::Receiver<SampledBatch>,
-    ck_dir: PathBuf,
     out: PathBuf,
     shm: Option<(String, ShmLimits)>,
     max_updates: u64,
@@ -583,52 +614,29 @@ impl TrainThread {
         Ok(())
     }
 
-    /// Writes the checkpoint as one set: agent and `learner.json` into `learner.new/`, then
-    /// `learner/` → `learner.old/`, `learner.new/` → `learner/`, `learner.old/` removed. A kill
-    /// at any point leaves a complete `learner/` or `learner.old/` ([`load_checkpoint`]); a
-    /// failure (disk full) leaves the previous checkpoint as it was.
+    /// Writes the checkpoint as one set (agent, then `learner.json` as its marker) through
+    /// `learner.new/` and `learner.old/`, each step flushed to disk before the next
+    /// ([`fsio::CheckpointDir`]): a kill or a power cut at any point leaves one complete set, and
+    /// a failure (disk full) leaves the previous checkpoint as it was.
     fn checkpoint(&self) -> anyhow::Result<()> {
-        let new = sibling(&self.ck_dir, "new");
-        let old = sibling(&self.ck_dir, "old");
-        if new.exists() {
-            std::fs::remove_dir_all(&new)
-                .with_context(|| format!("removing the stale {}", new.display()))?;
-        }
-        let written = (|| -> anyhow::Result<LearnerState> {
-            self.agent
-                .save(&new)
-                .with_context(|| format!("saving the learner checkpoint to {}", new.display()))?;
-            let state = LearnerState {
-                policy_version: self.shared.version.load(Ordering::Relaxed),
-                updates: self.shared.updates.load(Ordering::Relaxed),
-                batches: self.shared.batches.load(Ordering::Relaxed),
-            };
-            write_atomic(
-                &new.join("learner.json"),
-                serde_json::to_string_pretty(&state)?.as_bytes(),
-            )?;
-            Ok(state)
-        })();
-        let state = match written {
-            Ok(s) => s,
-            Err(e) => {
-                let _ = std::fs::remove_dir_all(&new);
-                return Err(e);
-            }
+        let state = LearnerState {
+            policy_version: self.shared.version.load(Ordering::Relaxed),
+            updates: self.shared.updates.load(Ordering::Relaxed),
+            batches: self.shared.batches.load(Ordering::Relaxed),
         };
-        if self.ck_dir.exists() {
-            if old.exists() {
-                std::fs::remove_dir_all(&old)
-                    .with_context(|| format!("removing {}", old.display()))?;
-            }
-            std::fs::rename(&self.ck_dir, &old)
-                .with_context(|| format!("moving {} aside", self.ck_dir.display()))?;
-        }
-        std::fs::rename(&new, &self.ck_dir)
-            .with_context(|| format!("moving {} into place", new.display()))?;
-        if old.exists() {
-            std::fs::remove_dir_all(&old).with_context(|| format!("removing {}", old.display()))?;
-        }
+        let json = serde_json::to_string_pretty(&state)?;
+        let ck = checkpoint_dir(&self.out);
+        ck.write(
+            |dir| {
+                self.agent.save(dir)?;
+                Ok::<_, acrnav_learner::LearnerError>(fsio::write_atomic(
+                    &dir.join(LEARNER_STATE),
+                    json.as_bytes(),
+                )?)
+            },
+            &mut fsio::no_failpoint,
+        )
+        .with_context(|| format!("writing the learner checkpoint {}", ck.path().display()))?;
         self.agent
             .export_policy(&self.out.join("policy.safetensors"))
             .context("exporting the policy")?;
@@ -638,36 +646,28 @@ impl TrainThread {
     }
 }
 
-/// `<dir>.<suffix>` next to `dir`.
-fn sibling(dir: &std::path::Path, suffix: &str) -> PathBuf {
-    let mut name = dir.file_name().unwrap_or_default().to_os_string();
-    name.push(".");
-    name.push(suffix);
-    dir.with_file_name(name)
+/// The file that completes a learner checkpoint set (written last).
+const LEARNER_STATE: &str = "learner.json";
+
+/// `<out>/learner/`, a set marked complete by [`LEARNER_STATE`].
+fn checkpoint_dir(out: &std::path::Path) -> fsio::CheckpointDir {
+    fsio::CheckpointDir::new(out.join("learner"), LEARNER_STATE)
 }
 
-/// The newest complete checkpoint: `ck_dir`, else `<ck_dir>.old` (a kill between the two
-/// renames of [`TrainThread::checkpoint`]); `None` when neither exists. A checkpoint that
-/// exists but cannot be read is an error naming the file: the learner does not start over
-/// from scratch on top of it.
-fn load_checkpoint(ck_dir: &std::path::Path) -> anyhow::Result<Option<(Agent, LearnerState)>> {
-    let old = sibling(ck_dir, "old");
-    let dir = if ck_dir.join("learner.json").exists() {
-        ck_dir.to_owned()
-    } else if old.join("learner.json").exists() {
-        warn!(dir = %old.display(), "using the previous checkpoint (the newest was not complete)");
-        old
-    } else if ck_dir.join("agent.json").exists() {
-        anyhow::bail!(
-            "the learner checkpoint {} has agent.json but no learner.json: it is incomplete (move it away to start over)",
-            ck_dir.display()
-        );
-    } else {
+/// The newest complete checkpoint (`<out>/learner/`, else `<out>/learner.old/` after a crash
+/// inside the swap); `None` when there is none. A checkpoint that exists but cannot be read is
+/// an error naming the file: the learner does not start over from scratch on top of it.
+fn load_checkpoint(out: &std::path::Path) -> anyhow::Result<Option<(Agent, LearnerState)>> {
+    let ck = checkpoint_dir(out);
+    let Some(dir) = ck.newest()? else {
         return Ok(None);
     };
+    if dir != ck.path() {
+        warn!(dir = %dir.display(), "using the previous checkpoint (the newest was not complete)");
+    }
     let agent = Agent::load(&dir)
         .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
-    let path = dir.join("learner.json");
+    let path = dir.join(LEARNER_STATE);
     let state: LearnerState = serde_json::from_str(
         &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
     )
@@ -768,20 +768,14 @@ impl Monitor for MonitorService {
         let s = &self.shared;
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed) as f64;
         let up = self.started.elapsed().as_secs_f64();
-        let updates = s.updates.load(Ordering::Relaxed);
-        let rate = {
-            let mut r = s.rate.lock().expect("rate");
-            let now = Instant::now();
-            if let Some((t, u)) = r.1 {
-                let dt = now.duration_since(t).as_secs_f64();
-                if dt >= 0.5 {
-                    r.0 = (updates - u) as f64 / dt;
-                    r.1 = Some((now, updates));
-                }
-            } else {
-                r.1 = Some((now, updates));
-            }
-            r.0
+        // The count is read under the meter's lock, so concurrent callers stamp in order.
+        let (updates, rate) = {
+            let mut meter = s
+                .rate
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            let updates = s.updates.load(Ordering::Relaxed);
+            (updates, meter.observe(Instant::now(), updates))
         };
         let version = s.version.load(Ordering::Relaxed);
         let l = *s.losses.lock().expect("losses");
@@ -852,5 +846,29 @@ impl Monitor for MonitorService {
                 .collect(),
             actors,
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rate_meter_never_underflows_when_readers_race() {
+        let t0 = Instant::now();
+        let mut m = RateMeter::default();
+        assert_eq!(m.observe(t0, 100), 0.0);
+        // Within the window: no new rate.
+        assert_eq!(m.observe(t0 + Duration::from_millis(100), 150), 0.0);
+        let r = m.observe(t0 + Duration::from_secs(1), 200);
+        assert!((r - 100.0).abs() < 1e-9, "{r}");
+        // A reader that loaded the count before the last stamp: no progress, not 2^64.
+        let r = m.observe(t0 + Duration::from_secs(2), 150);
+        assert_eq!(r, 0.0);
+        // The stamp kept the larger count.
+        let r = m.observe(t0 + Duration::from_secs(3), 260);
+        assert!((r - 60.0).abs() < 1e-9, "{r}");
+        // A clock reading before the stamp is a zero window, not a panic.
+        assert!((m.observe(t0, 300) - 60.0).abs() < 1e-9);
     }
 }

@@ -16,6 +16,7 @@ use crate::acr::{ObsLayout, acr_terms};
 use crate::adam::Adam;
 use crate::config::{AgentConfig, Algo};
 use crate::error::LearnerError;
+use crate::fsio;
 use crate::net::{Actor, Critics, GaussianActor};
 
 /// Action dimension: (v, omega).
@@ -554,12 +555,18 @@ impl Agent {
             }
         }
         let weights = dir.join("agent.safetensors");
-        let tmp = dir.join("agent.safetensors.tmp");
-        Tensor::write_safetensors(&tensors, &tmp)?;
-        std::fs::rename(&tmp, &weights).map_err(|source| LearnerError::Io {
-            path: weights.display().to_string(),
-            source,
-        })?;
+        // libtorch writes the file; it is flushed before the rename, like every file here.
+        let tmp = fsio::temp_name(&weights);
+        let written = (|| -> Result<(), LearnerError> {
+            Tensor::write_safetensors(&tensors, &tmp)?;
+            fsio::sync_file(&tmp)?;
+            fsio::rename_durable(&tmp, &weights)?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
         let state = AgentState {
             algo: self.algo,
             config: self.cfg.clone(),
@@ -573,7 +580,10 @@ impl Agent {
             rng_word_pos: self.rng.get_word_pos().to_string(),
         };
         let json = serde_json::to_string_pretty(&state).expect("agent state serialises");
-        write_atomic(&dir.join("agent.json"), json.as_bytes())
+        Ok(fsio::write_atomic(
+            &dir.join("agent.json"),
+            json.as_bytes(),
+        )?)
     }
 
     /// Restores an agent written by [`Agent::save`].
@@ -688,18 +698,4 @@ impl Agent {
             &self.actor_parameters(),
         )
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
-    use std::io::Write as _;
-    let tmp = path.with_extension("tmp");
-    let io = |source| LearnerError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
 }

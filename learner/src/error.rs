@@ -30,6 +30,9 @@ pub enum LearnerError {
         /// The error.
         source: std::io::Error,
     },
+    /// A durable write or a checkpoint folder failed ([`crate::fsio`]).
+    #[error(transparent)]
+    Fs(#[from] acrnav_replay::fsio::FsError),
     /// A batch or observation has the wrong shape or non-finite values.
     #[error("invalid input: {0}")]
     Input(String),

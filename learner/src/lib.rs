@@ -8,6 +8,7 @@
 //! - [`adam`]: Adam with checkpointable state.
 //! - [`agent`]: the four algorithms' updates, checkpoints.
 //! - [`policy`]: the inference policy file and its loader.
+//! - [`fsio`]: durable writes and checkpoint sets (`acrnav_replay::fsio`, re-exported).
 //! - [`eval`]: deterministic evaluation, spin detection.
 //! - [`train`]: the in-process training loop, run directories, resume.
 
@@ -17,6 +18,7 @@ pub mod agent;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub use acrnav_replay::fsio;
 pub mod net;
 pub mod policy;
 pub mod train;

@@ -30,7 +30,7 @@ pub fn write_policy(
 ) -> Result<(), LearnerError> {
     let bytes = encode_policy(algo, hidden, layout, env, params)
         .map_err(|message| ck_named(&path.display().to_string(), message))?;
-    crate::agent::write_atomic(path, &bytes)
+    Ok(crate::fsio::write_atomic(path, &bytes)?)
 }
 
 /// The bytes of a policy file (what [`write_policy`] writes and what the learner service sends

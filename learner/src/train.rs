@@ -6,7 +6,9 @@
 //! - `metrics.jsonl`: one JSON object per line, `"kind": "train"` every `log_every` env steps
 //!   (rolling episode outcomes, reward terms, losses, Q, speeds) and `"kind": "eval"`;
 //! - `checkpoint/`: `agent.safetensors` + `agent.json` (networks, targets, Adam moments, counters,
-//!   noise generator), `replay.bin`, `trainer.json`; written through temporary files and renames;
+//!   noise generator), `replay.bin`, `trainer.json` (written last: the set's marker), swapped in
+//!   as one set through `checkpoint.new/` and `checkpoint.old/` ([`crate::fsio::CheckpointDir`]:
+//!   a kill or power cut at any point leaves one complete set, which resume finds);
 //! - `policy.safetensors`: the latest actor alone, for `eval`.
 //!
 //! Resuming restores agent, optimiser, replay contents, counters and generators exactly; the
@@ -30,6 +32,7 @@ use crate::agent::{ACT_DIM, Agent, TensorBatch, UpdateStats};
 use crate::config::{AgentConfig, Algo};
 use crate::error::LearnerError;
 use crate::eval::{EvalSummary, evaluate};
+use crate::fsio;
 
 /// Loop settings (`[train]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -414,9 +417,13 @@ impl Trainer {
         let cfg_path = dir.join("config.toml");
         let text = std::fs::read_to_string(&cfg_path).map_err(io_err(&cfg_path))?;
         let cfg = TrainConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
-        let ck = dir.join("checkpoint");
+        let ck = checkpoint_dir(dir);
+        let ck = ck.newest()?.ok_or_else(|| LearnerError::Checkpoint {
+            path: ck.path().display().to_string(),
+            message: "no checkpoint to resume from".into(),
+        })?;
         let agent = Agent::load(&ck)?;
-        let state_path = ck.join("trainer.json");
+        let state_path = ck.join(TRAINER_STATE);
         let text = std::fs::read_to_string(&state_path).map_err(io_err(&state_path))?;
         let state: TrainerState =
             serde_json::from_str(&text).map_err(|e| LearnerError::Checkpoint {
@@ -777,29 +784,46 @@ impl Trainer {
         Ok(out)
     }
 
-    /// Writes the checkpoint and the policy file.
+    /// Writes the checkpoint (one set, swapped in durably: [`fsio::CheckpointDir`]) and the
+    /// policy file.
     pub fn checkpoint(&mut self) -> Result<(), LearnerError> {
-        let ck = self.dir.join("checkpoint");
-        self.agent.save(&ck)?;
-        if self.cfg.train.checkpoint_replay {
-            let path = ck.join("replay.bin");
-            self.replay
-                .save(&path)
-                .map_err(|e| LearnerError::Checkpoint {
-                    path: path.display().to_string(),
-                    message: e.to_string(),
-                })?;
-        }
         let (rng_seed, rng_stream, rng_word_pos) = rng_parts(&self.rng);
         self.state.rng_seed = rng_seed;
         self.state.rng_stream = rng_stream;
         self.state.rng_word_pos = rng_word_pos;
         self.state.recent = self.recent.iter().copied().collect();
         let json = serde_json::to_string_pretty(&self.state).expect("state serialises");
-        crate::agent::write_atomic(&ck.join("trainer.json"), json.as_bytes())?;
+        let (agent, replay) = (&self.agent, &self.replay);
+        let with_replay = self.cfg.train.checkpoint_replay;
+        checkpoint_dir(&self.dir).write(
+            |ck: &Path| -> Result<(), LearnerError> {
+                agent.save(ck)?;
+                if with_replay {
+                    let path = ck.join("replay.bin");
+                    replay.save(&path).map_err(|e| LearnerError::Checkpoint {
+                        path: path.display().to_string(),
+                        message: e.to_string(),
+                    })?;
+                }
+                // The marker, last.
+                Ok(fsio::write_atomic(
+                    &ck.join(TRAINER_STATE),
+                    json.as_bytes(),
+                )?)
+            },
+            &mut fsio::no_failpoint,
+        )?;
         self.agent
             .export_policy(&self.dir.join("policy.safetensors"))
     }
+}
+
+/// The file that completes a checkpoint set of `acrnav train` (written last).
+const TRAINER_STATE: &str = "trainer.json";
+
+/// `<run>/checkpoint/`, a set marked complete by [`TRAINER_STATE`].
+fn checkpoint_dir(run: &Path) -> fsio::CheckpointDir {
+    fsio::CheckpointDir::new(run.join("checkpoint"), TRAINER_STATE)
 }
 
 fn cfg_seed(seed: u64) -> u64 {

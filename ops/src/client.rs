@@ -72,8 +72,27 @@ pub enum ConnectError {
     },
 }
 
+/// `wait` with equal jitter: `unit` in [0, 1] maps to a pause in [wait / 2, wait], so clients
+/// that lost one server together do not all come back in the same instant.
+pub fn jittered(wait: Duration, unit: f64) -> Duration {
+    wait.mul_f64(0.5 + 0.5 * unit.clamp(0.0, 1.0))
+}
+
+/// A uniform number in [0, 1) from the standard library's randomly keyed hasher (no seed to
+/// share between processes, no extra dependency).
+fn random_unit() -> f64 {
+    use std::hash::{BuildHasher as _, Hasher as _};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos()),
+    );
+    (h.finish() >> 11) as f64 / (1u64 << 53) as f64
+}
+
 /// Connects, retrying with exponential backoff ([`FIRST_BACKOFF`] doubling to
-/// [`MAX_BACKOFF`]) until it succeeds, `max_wait` has passed (`None` = no limit) or `stop()`
+/// [`MAX_BACKOFF`], each pause [`jittered`]) until it succeeds, `max_wait` has passed (`None` = no limit) or `stop()`
 /// returns true. At least one attempt is made.
 pub async fn connect_with_backoff(
     endpoint: &Endpoint,
@@ -101,7 +120,7 @@ pub async fn connect_with_backoff(
             });
         }
         // Sleep in slices so a stop request is seen quickly.
-        let until = Instant::now() + wait;
+        let until = Instant::now() + jittered(wait, random_unit());
         while Instant::now() < until {
             if stop() {
                 return Err(ConnectError::Stopped { uri });
@@ -118,6 +137,21 @@ pub async fn connect_with_backoff(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn jitter_stays_within_half_to_whole_and_varies() {
+        let w = Duration::from_millis(800);
+        assert_eq!(jittered(w, 0.0), Duration::from_millis(400));
+        assert_eq!(jittered(w, 1.0), w);
+        assert_eq!(jittered(w, 7.0), w);
+        let draws: Vec<f64> = (0..64).map(|_| random_unit()).collect();
+        assert!(draws.iter().all(|u| (0.0..1.0).contains(u)));
+        let distinct = draws
+            .iter()
+            .map(|u| u.to_bits())
+            .collect::<std::collections::HashSet<_>>();
+        assert!(distinct.len() > 32, "{} distinct of 64", distinct.len());
+    }
 
     #[test]
     fn uris() {

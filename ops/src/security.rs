@@ -7,7 +7,9 @@
 //!
 //! The token comes from `--token-file FILE`, else `ACRNAV_TOKEN_FILE`, else `ACRNAV_TOKEN`;
 //! never from a flag value, which any user of the host could read in the process list. Leading
-//! and trailing whitespace is ignored; an empty token is an error, not "no token".
+//! and trailing whitespace is ignored; an empty token is an error, not "no token", and so is a
+//! token under [`MIN_TOKEN_BYTES`] or one that reads as an example's placeholder
+//! ([`PLACEHOLDER_WORDS`]): the error names where the token came from.
 //!
 //! Which paths need the token: everything but `grpc.health.v1` (always open, for probes) and,
 //! unless `protect_monitoring`, `acrnav.v1.Monitor` and reflection. The check runs as a tower
@@ -37,6 +39,11 @@ use crate::OpsError;
 pub const TOKEN_ENV: &str = "ACRNAV_TOKEN";
 /// Environment variable naming a file that holds the shared token.
 pub const TOKEN_FILE_ENV: &str = "ACRNAV_TOKEN_FILE";
+/// Shortest token accepted, by servers and clients alike: 16 bytes of base64 carry 96 bits.
+pub const MIN_TOKEN_BYTES: usize = 16;
+/// A token containing one of these (any case) is a placeholder from an example, refused.
+pub const PLACEHOLDER_WORDS: [&str; 4] = ["replace-me", "placeholder", "not-a-secret", "changeme"];
+
 /// Paths open without a token, always.
 const ALWAYS_OPEN: &[&str] = &["/grpc.health.v1.Health/"];
 /// Paths open without a token unless monitoring is protected.
@@ -110,6 +117,18 @@ impl Token {
         if !token.bytes().all(|b| b.is_ascii_graphic()) {
             return Err(OpsError::Invalid(format!(
                 "the token from {origin} must be printable ASCII without spaces"
+            )));
+        }
+        if token.len() < MIN_TOKEN_BYTES {
+            return Err(OpsError::Invalid(format!(
+                "the token from {origin} is {} bytes; at least {MIN_TOKEN_BYTES} are needed (e.g. `head -c 32 /dev/urandom | base64`)",
+                token.len()
+            )));
+        }
+        let lower = token.to_ascii_lowercase();
+        if let Some(word) = PLACEHOLDER_WORDS.iter().find(|w| lower.contains(*w)) {
+            return Err(OpsError::Invalid(format!(
+                "the token from {origin} is a placeholder (it contains `{word}`): replace it with a random secret (e.g. `head -c 32 /dev/urandom | base64`)"
             )));
         }
         let header = format!("Bearer {token}").parse().map_err(|_| {
@@ -461,16 +480,22 @@ mod tests {
     fn token_sources_in_order_and_empty_refused() {
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("t");
-        std::fs::write(&f, "from-file\n").unwrap();
-        let env = |k: &str| (k == TOKEN_ENV).then(|| "from-env".to_owned());
+        std::fs::write(&f, "from-file-0123456789\n").unwrap();
+        let env = |k: &str| (k == TOKEN_ENV).then(|| "from-env-0123456789".to_owned());
         let s = Security::from_args_and_env(&args(), env).unwrap();
-        assert_eq!(s.interceptor().header.unwrap(), "Bearer from-env");
+        assert_eq!(
+            s.interceptor().header.unwrap(),
+            "Bearer from-env-0123456789"
+        );
         let a = SecurityArgs::from(ClientSecurityArgs {
             token_file: Some(f.clone()),
             ..ClientSecurityArgs::default()
         });
         let s = Security::from_args_and_env(&a, env).unwrap();
-        assert_eq!(s.interceptor().header.unwrap(), "Bearer from-file");
+        assert_eq!(
+            s.interceptor().header.unwrap(),
+            "Bearer from-file-0123456789"
+        );
         std::fs::write(&f, "  \n").unwrap();
         let e = Security::from_args_and_env(&a, env)
             .unwrap_err()
@@ -487,8 +512,44 @@ mod tests {
     }
 
     #[test]
+    fn short_and_placeholder_tokens_refused_naming_the_source() {
+        let env = |v: &'static str| move |k: &str| (k == TOKEN_ENV).then(|| v.to_owned());
+        let e = Security::from_args_and_env(&args(), env("short-token"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ACRNAV_TOKEN") && e.contains("11 bytes"), "{e}");
+        // The token the example overlays used to ship.
+        let e =
+            Security::from_args_and_env(&args(), env("REPLACE-ME-placeholder-token-not-a-secret"))
+                .unwrap_err()
+                .to_string();
+        assert!(
+            e.contains("ACRNAV_TOKEN") && e.contains("placeholder"),
+            "{e}"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("token");
+        std::fs::write(&f, "changeme-changeme-changeme\n").unwrap();
+        let a = SecurityArgs::from(ClientSecurityArgs {
+            token_file: Some(f),
+            ..ClientSecurityArgs::default()
+        });
+        let e = Security::from_args_and_env(&a, |_| None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--token-file") && e.contains("placeholder"),
+            "{e}"
+        );
+        assert!(Security::insecure().with_token("0123456789abcdef").is_ok());
+        assert!(Security::insecure().with_token("0123456789abcde").is_err());
+    }
+
+    #[test]
     fn policy_guards_data_plane_only() {
-        let s = Security::insecure().with_token("s3cret").unwrap();
+        let s = Security::insecure()
+            .with_token("s3cret-0123456789")
+            .unwrap();
         let layer = s.auth_layer();
         let req = |path: &str, auth: Option<&str>| {
             let mut b = http::Request::builder().uri(format!("http://x{path}"));
@@ -504,8 +565,11 @@ mod tests {
                 .is_some()
         );
         assert!(
-            p.check(&req("/acrnav.v1.Replay/Insert", Some("Bearer s3cret")))
-                .is_none()
+            p.check(&req(
+                "/acrnav.v1.Replay/Insert",
+                Some("Bearer s3cret-0123456789")
+            ))
+            .is_none()
         );
         assert!(p.check(&req("/acrnav.v1.Policy/Watch", None)).is_some());
         assert!(p.check(&req("/acrnav.v1.Monitor/GetStats", None)).is_none());

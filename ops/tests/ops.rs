@@ -55,7 +55,7 @@ async fn get_stats(addr: &str, client: &Security) -> Result<Stats, Status> {
 #[tokio::test]
 async fn tls_token_health_and_metrics() {
     let certs = acrnav_ops::certs::generate(&["localhost".into()]).expect("certs");
-    let server_sec = protected("tok-1", &certs);
+    let server_sec = protected("token-one-0123456789", &certs);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let metrics = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -82,10 +82,10 @@ async fn tls_token_health_and_metrics() {
     let ca = certs.ca_pem.clone().into_bytes();
     let good = Security::insecure()
         .with_client_tls(ca.clone(), None)
-        .with_token("tok-1")
+        .with_token("token-one-0123456789")
         .unwrap();
     let no_token = Security::insecure().with_client_tls(ca.clone(), None);
-    let wrong = no_token.clone().with_token("tok-2").unwrap();
+    let wrong = no_token.clone().with_token("token-two-0123456789").unwrap();
 
     let s = get_stats(&target, &good).await.expect("with the token");
     assert_eq!(s.counters["things_total"], 42.0);
@@ -107,7 +107,7 @@ async fn tls_token_health_and_metrics() {
     let other = acrnav_ops::certs::generate(&["localhost".into()]).unwrap();
     let stranger = Security::insecure()
         .with_client_tls(other.ca_pem.into_bytes(), None)
-        .with_token("tok-1")
+        .with_token("token-one-0123456789")
         .unwrap();
     assert!(get_stats(&target, &stranger).await.is_err());
     // Plaintext to the TLS port fails too.

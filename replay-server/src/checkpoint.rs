@@ -1,7 +1,8 @@
 //! Checkpoints: on demand (`Checkpoint` call), periodically, on shutdown; restore on start.
 //!
-//! A checkpoint is [`ReplayBuffer::save`] to `<dir>/replay.bin` (atomic: a temporary file
-//! renamed over the old one, CRC-checked on load). It runs on a blocking thread while holding the
+//! A checkpoint is [`ReplayBuffer::save`] to `<dir>/replay.bin` (durable: a uniquely named
+//! temporary file, fsynced, renamed over the old one, the folder fsynced; CRC-checked on load;
+//! what a crash left behind is removed at start). It runs on a blocking thread while holding the
 //! buffer's lock, so inserts and samples wait for its duration (see the crate docs for measured
 //! times) but no second copy of the buffer is made.
 
@@ -19,6 +20,16 @@ use crate::state::{CheckpointRecord, Shared};
 /// The buffer to start with: restored from `<dir>/replay.bin` when it exists and restoring is
 /// on (checked against the configured dimensions and capacity), else empty.
 pub(crate) async fn initial_buffer(config: &ServerConfig) -> Result<ReplayBuffer, ServerError> {
+    if let Some(dir) = &config.checkpoint.dir {
+        let removed =
+            acrnav_replay::fsio::remove_stale_temps(dir).map_err(|e| ServerError::Replay {
+                what: format!("clearing stale temporary files in {}", dir.display()),
+                source: e.into(),
+            })?;
+        if removed > 0 {
+            info!(removed, dir = %dir.display(), "removed temporary files a crash left behind");
+        }
+    }
     let path = match config.checkpoint.path() {
         Some(path) if config.checkpoint.restore && path.exists() => path,
         _ => {

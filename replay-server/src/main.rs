@@ -26,7 +26,7 @@ async fn main() -> anyhow::Result<()> {
     let addr = listener.local_addr().context("reading the bound address")?;
     println!("replay-server listening on {addr}");
     if let Some(path) = &cli.addr_file {
-        write_atomic(path, &addr.to_string())
+        acrnav_replay::fsio::write_atomic(path, addr.to_string().as_bytes())
             .with_context(|| format!("writing the address file {}", path.display()))?;
     }
     let ops = acrnav_ops::Ops::bind(&cli.ops)
@@ -35,13 +35,6 @@ async fn main() -> anyhow::Result<()> {
     acrnav_replay_server::run_with(config, listener, ops, shutdown_signal())
         .await
         .context("replay server failed")
-}
-
-/// Writes through a temporary file renamed into place, so a reader never sees half an address.
-fn write_atomic(path: &std::path::Path, text: &str) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)
 }
 
 /// Resolves on Ctrl-C or SIGTERM.

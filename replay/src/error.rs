@@ -123,4 +123,7 @@ pub enum ReplayError {
         /// What is wrong.
         reason: String,
     },
+    /// A durable write failed ([`crate::fsio`]).
+    #[error(transparent)]
+    Fs(#[from] crate::fsio::FsError),
 }

@@ -16,6 +16,8 @@
 //! - [`batch`]: [`Batch`], the sampled mini-batch, and uniform sampling.
 //! - [`persist`]: `save` / `load` and the file format (version [`persist::FORMAT_VERSION`]).
 //! - [`error`]: [`ReplayError`], one enum for every failure.
+//! - [`fsio`]: durable writes (fsync, unique temporary names) and checkpoint sets, for every
+//!   crate that keeps files.
 //!
 //! Storage is column-major by field: `obs` is one flat `Vec<f32>` of `capacity × obs_dim`
 //! (row `i` at `i*obs_dim..(i+1)*obs_dim`), likewise `actions` and `next_obs`; `rewards` is
@@ -47,6 +49,7 @@
 pub mod batch;
 pub mod buffer;
 pub mod error;
+pub mod fsio;
 pub mod persist;
 
 pub use batch::Batch;

@@ -31,7 +31,6 @@
 use std::fs::{self, File, OpenOptions};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::buffer::{ReplayBuffer, slot_bytes};
 use crate::error::ReplayError;
@@ -46,8 +45,6 @@ const TRAILER_LEN: u64 = 4;
 /// Floats converted per write / read call.
 const CHUNK_FLOATS: usize = 1 << 16;
 const IO_BUFFER: usize = 1 << 20;
-
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReplayError + '_ {
     move |source| ReplayError::Io {
@@ -208,33 +205,25 @@ impl ReplayBuffer {
     /// The format is described in the [module docs](crate::persist); only the `len` occupied
     /// slots are written, so a checkpoint of a buffer that is not full is smaller.
     pub fn save(&self, path: &Path) -> Result<(), ReplayError> {
-        let file_name = path.file_name().ok_or_else(|| ReplayError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                "the checkpoint path has no file name",
-            ),
-        })?;
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        let mut tmp_name = std::ffi::OsString::from(".");
-        tmp_name.push(file_name);
-        tmp_name.push(format!(
-            ".tmp-{}-{}",
-            std::process::id(),
-            TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
-        let tmp = dir.join(tmp_name);
+        if path.file_name().is_none() {
+            return Err(ReplayError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "the checkpoint path has no file name",
+                ),
+            });
+        }
+        // A name no other writer can pick (pid, time, counter), removed on failure; a crash's
+        // leftovers are cleared by `fsio::remove_stale_temps` at the next start.
+        let tmp = crate::fsio::temp_name(path);
         let result = self
             .write_to(&tmp)
-            .and_then(|()| fs::rename(&tmp, path).map_err(io_err(path)));
+            .and_then(|()| Ok(crate::fsio::rename_durable(&tmp, path)?));
         if result.is_err() {
             let _ = fs::remove_file(&tmp);
         }
-        result?;
-        sync_dir(dir)
+        result
     }
 
     fn write_to(&self, tmp: &Path) -> Result<(), ReplayError> {
@@ -449,16 +438,4 @@ fn read_up_to(r: &mut impl Read, dst: &mut [u8]) -> std::io::Result<usize> {
         }
     }
     Ok(got)
-}
-
-#[cfg(unix)]
-fn sync_dir(dir: &Path) -> Result<(), ReplayError> {
-    File::open(dir)
-        .and_then(|d| d.sync_all())
-        .map_err(io_err(dir))
-}
-
-#[cfg(not(unix))]
-fn sync_dir(_dir: &Path) -> Result<(), ReplayError> {
-    Ok(())
 }

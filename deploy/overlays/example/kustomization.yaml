@@ -3,9 +3,11 @@
 #
 #   kubectl apply -k deploy/overlays/example
 #
-# Copy this folder for a real cluster and replace ./token with a random secret first, e.g.
+# Create ./token first (it is git-ignored and never shipped: a token in a repository is no
+# secret), e.g.
 #   head -c 32 /dev/urandom | base64 | tr -d '\n' > token
-# (the file here holds a placeholder, and anyone who reads this repository knows it).
+# `kubectl apply -k` fails without it, and the servers refuse a token under 16 bytes or one that
+# reads as a placeholder (`scripts/validate-deploy.sh` checks the same rule).
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 

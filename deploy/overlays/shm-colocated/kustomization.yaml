@@ -33,7 +33,7 @@ configMapGenerator:
     files:
       - train.toml
 
-# Placeholder: replace ./token with a random secret (see ../example/kustomization.yaml).
+# Create ./token (git-ignored) with a random secret first (see ../example/kustomization.yaml).
 secretGenerator:
   - name: acrnav-token
     type: Opaque

@@ -114,6 +114,22 @@ impl Proc {
         false
     }
 
+    /// Waits for the child to exit by itself, up to `limit`; past it, kills it and fails the
+    /// test with its log.
+    pub fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
+        let c = self.child.as_mut().expect("a running child");
+        let t = Instant::now();
+        while t.elapsed() < limit {
+            if let Some(s) = c.try_wait().expect("wait") {
+                return s;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        self.print_log(&format!("did not exit within {limit:?}"));
+        self.kill();
+        panic!("{} did not exit within {limit:?}", self.name);
+    }
+
     /// Prints the tail of the child's log (for the failure message).
     pub fn print_log(&self, why: &str) {
         let text = std::fs::read_to_string(&self.log).unwrap_or_default();

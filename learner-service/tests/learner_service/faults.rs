@@ -140,7 +140,12 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
         .block_on(stats(&learner_addr))
         .map_or(0.0, |l| get(&l, "updates_total"));
     learner.kill();
-    let ck = d.join("run/learner");
+    // The kill may land inside a checkpoint's swap: read the set a restart would use (the newest
+    // complete one, `learner/` or `learner.old/`), as the learner does.
+    let ck = acrnav_learner::fsio::CheckpointDir::new(d.join("run/learner"), "learner.json")
+        .newest()
+        .expect("a readable checkpoint")
+        .expect("a complete checkpoint after 2 of them");
     let state: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(ck.join("learner.json")).expect("json"))
             .expect("learner.json");
@@ -397,12 +402,7 @@ fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
     let args = with(args, "--checkpoint-dir", &ck2.display().to_string());
     restart_addr_file(d, "replay.addr");
     let mut bad = Proc::spawn("replay-server", &args, d, "replay-corrupt");
-    let status = loop {
-        if let Some(s) = bad.child.as_mut().expect("child").try_wait().expect("wait") {
-            break s;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = bad.wait_exit(Duration::from_secs(120));
     assert!(
         !status.success(),
         "a corrupt checkpoint must stop the server"
@@ -434,12 +434,7 @@ fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
         d,
         "learner-corrupt",
     );
-    let status = loop {
-        if let Some(s) = l.child.as_mut().expect("child").try_wait().expect("wait") {
-            break s;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = l.wait_exit(Duration::from_secs(120));
     assert!(!status.success());
     let log = std::fs::read_to_string(&l.log).expect("log");
     assert!(

@@ -7,8 +7,10 @@ use std::time::Duration;
 
 use acrnav_ops::Security;
 use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_proto::v1::policy_client::PolicyClient;
 use acrnav_proto::v1::{
-    CheckpointRequest, ReplayInfoRequest, SampleRequest, Stats, StatsRequest, TransitionBatch,
+    ActorReport, CheckpointRequest, GetPolicyRequest, ReplayInfoRequest, SampleRequest, Stats,
+    StatsRequest, TransitionBatch, WatchPolicyRequest,
 };
 use acrnav_replay_server::client::secure_replay_client;
 use tonic::Code;
@@ -115,7 +117,10 @@ fn without_the_token_nothing_changes_and_with_it_everything_works() {
     let addr = wait_addr(&d.join("replay.addr"), &mut replay);
     let tls = Security::insecure().with_client_tls(f.ca, None);
     let good = tls.clone().with_token(TOKEN).expect("token");
-    let wrong = tls.clone().with_token("not-the-token").expect("token");
+    let wrong = tls
+        .clone()
+        .with_token("not-the-real-token-0123")
+        .expect("token");
     rt().block_on(async {
         // Plaintext against the TLS port: an error, not a hang.
         let plain =
@@ -264,7 +269,7 @@ fn a_tls_and_token_system_trains_and_an_actor_without_the_token_is_kept_out() {
     let mut intruder = Proc::spawn_env(
         "actor-worker",
         &aargs(1),
-        &[("ACRNAV_TOKEN", "guessed")],
+        &[("ACRNAV_TOKEN", "guessed-token-0123456789")],
         d,
         "actor-1-wrong-token",
     );
@@ -294,6 +299,51 @@ fn a_tls_and_token_system_trains_and_an_actor_without_the_token_is_kept_out() {
         r.actors.iter().all(|a| a.actor_id != "actor-1"),
         "the intruder's transitions were stored: {:?}",
         r.actors
+    );
+    // The learner's data plane refuses a client without the token or with a wrong one: weights
+    // (GetLatest, Watch) and actor reports (Report, which would raise `active_actors`).
+    let wrong = tls
+        .clone()
+        .with_token("not-the-real-token-0123")
+        .expect("token");
+    rt.block_on(async {
+        for (who, sec) in [("no token", &tls), ("wrong token", &wrong)] {
+            let ch = sec
+                .endpoint(&learner_addr)
+                .expect("endpoint")
+                .connect()
+                .await
+                .expect("TLS connect");
+            let mut c = PolicyClient::new(sec.channel(ch));
+            let e = c.get_latest(GetPolicyRequest {}).await.expect_err(who);
+            assert_eq!(e.code(), Code::Unauthenticated, "GetLatest with {who}");
+            let e = c
+                .watch(WatchPolicyRequest {
+                    after_version: 0,
+                    actor_id: "intruder".into(),
+                })
+                .await
+                .expect_err(who);
+            assert_eq!(e.code(), Code::Unauthenticated, "Watch with {who}");
+            let e = c
+                .report(ActorReport {
+                    actor_id: "intruder".into(),
+                    policy_version: 0,
+                    env_steps: 1,
+                    episodes: 0,
+                })
+                .await
+                .expect_err(who);
+            assert_eq!(e.code(), Code::Unauthenticated, "Report with {who}");
+        }
+    });
+    let l = rt
+        .block_on(secure_stats(&learner_addr, &tls))
+        .expect("learner");
+    assert!(
+        l.actors.iter().all(|a| a.actor_id != "intruder"),
+        "a refused report was counted: {:?}",
+        l.actors
     );
     // `acrnav status` over TLS: one snapshot of every component.
     let out = std::process::Command::new(super::common::bin("acrnav"))
