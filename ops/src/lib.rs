@@ -125,7 +125,10 @@ impl Ops {
             tasks.push(tokio::spawn(metrics::serve(
                 listener,
                 monitor,
-                rejected,
+                metrics::Access {
+                    credential: self.security.metrics_credential(),
+                    rejected,
+                },
                 stop.clone(),
             )));
         }

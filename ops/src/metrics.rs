@@ -151,14 +151,26 @@ fn escape(v: &str) -> String {
         .replace('\n', "\\n")
 }
 
-/// Serves `GET /metrics` (anything else: 404) on `listener` until `stop`.
+/// Who may read `GET /metrics`, and the process' count of refused requests.
+#[derive(Debug, Clone)]
+pub struct Access {
+    /// The `authorization` header required (`Bearer <token>`, with `--protect-monitoring`);
+    /// `None`: open.
+    pub credential: Option<http::HeaderValue>,
+    /// Requests refused for a missing or wrong token (all servers of the process).
+    pub rejected: Arc<AtomicU64>,
+}
+
+/// Serves `GET /metrics` (anything else: 404) on `listener` until `stop`; with a credential,
+/// a request without it gets 401 (Prometheus sends it with `authorization: credentials_file`).
 pub async fn serve<M: Monitor>(
     listener: TcpListener,
     monitor: M,
-    auth_rejected: Arc<AtomicU64>,
+    access: Access,
     stop: CancellationToken,
 ) {
     let monitor = Arc::new(monitor);
+    let access = Arc::new(access);
     loop {
         let (stream, peer) = tokio::select! {
             r = listener.accept() => match r {
@@ -172,13 +184,13 @@ pub async fn serve<M: Monitor>(
             () = stop.cancelled() => return,
         };
         let monitor = Arc::clone(&monitor);
-        let rejected = Arc::clone(&auth_rejected);
+        let access = Arc::clone(&access);
         let stop = stop.clone();
         tokio::spawn(async move {
             let service = hyper::service::service_fn(move |req| {
                 let monitor = Arc::clone(&monitor);
-                let rejected = Arc::clone(&rejected);
-                async move { Ok::<_, Infallible>(respond(&*monitor, &req, &rejected).await) }
+                let access = Arc::clone(&access);
+                async move { Ok::<_, Infallible>(respond(&*monitor, &req, &access).await) }
             });
             let conn = http1::Builder::new().serve_connection(TokioIo::new(stream), service);
             tokio::select! {
@@ -192,7 +204,7 @@ pub async fn serve<M: Monitor>(
 async fn respond<M: Monitor, B>(
     monitor: &M,
     req: &http::Request<B>,
-    rejected: &AtomicU64,
+    access: &Access,
 ) -> http::Response<Full<Bytes>> {
     let reply = |code: u16, ctype: &str, body: String| {
         http::Response::builder()
@@ -208,6 +220,23 @@ async fn respond<M: Monitor, B>(
             "not found: the metrics are at GET /metrics\n".into(),
         );
     }
+    if let Some(want) = &access.credential {
+        let given = req.headers().get(http::header::AUTHORIZATION);
+        if !given.is_some_and(|g| crate::security::constant_time_eq(g.as_bytes(), want.as_bytes()))
+        {
+            access.rejected.fetch_add(1, Ordering::Relaxed);
+            let mut r = reply(
+                401,
+                "text/plain",
+                "the metrics need the token (--protect-monitoring): send `authorization: Bearer <token>`\n".into(),
+            );
+            r.headers_mut().insert(
+                http::header::WWW_AUTHENTICATE,
+                http::HeaderValue::from_static("Bearer"),
+            );
+            return r;
+        }
+    }
     match monitor
         .get_stats(tonic::Request::new(StatsRequest {}))
         .await
@@ -215,7 +244,7 @@ async fn respond<M: Monitor, B>(
         Ok(stats) => reply(
             200,
             CONTENT_TYPE,
-            render(stats.get_ref(), rejected.load(Ordering::Relaxed)),
+            render(stats.get_ref(), access.rejected.load(Ordering::Relaxed)),
         ),
         Err(status) => reply(
             500,
@@ -228,6 +257,45 @@ async fn respond<M: Monitor, B>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    struct Fixed;
+
+    #[tonic::async_trait]
+    impl Monitor for Fixed {
+        async fn get_stats(
+            &self,
+            _: tonic::Request<StatsRequest>,
+        ) -> Result<tonic::Response<Stats>, tonic::Status> {
+            Ok(tonic::Response::new(Stats::default()))
+        }
+    }
+
+    #[tokio::test]
+    async fn protected_metrics_need_the_token() {
+        let get = |auth: Option<&str>| {
+            let mut b = http::Request::builder().uri("http://x/metrics");
+            if let Some(a) = auth {
+                b = b.header("authorization", a);
+            }
+            b.body(()).unwrap()
+        };
+        let access = Access {
+            credential: Some(http::HeaderValue::from_static("Bearer s3cret-0123456789")),
+            rejected: Arc::default(),
+        };
+        assert_eq!(respond(&Fixed, &get(None), &access).await.status(), 401);
+        let wrong = respond(&Fixed, &get(Some("Bearer guess-0123456789")), &access).await;
+        assert_eq!(wrong.status(), 401);
+        assert_eq!(wrong.headers()["www-authenticate"], "Bearer");
+        let ok = respond(&Fixed, &get(Some("Bearer s3cret-0123456789")), &access).await;
+        assert_eq!(ok.status(), 200);
+        assert_eq!(access.rejected.load(Ordering::Relaxed), 2);
+        let open = Access {
+            credential: None,
+            rejected: Arc::default(),
+        };
+        assert_eq!(respond(&Fixed, &get(None), &open).await.status(), 200);
+    }
 
     #[test]
     fn renders_counters_gauges_labels_actors() {

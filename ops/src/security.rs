@@ -12,7 +12,8 @@
 //! ([`PLACEHOLDER_WORDS`]): the error names where the token came from.
 //!
 //! Which paths need the token: everything but `grpc.health.v1` (always open, for probes) and,
-//! unless `protect_monitoring`, `acrnav.v1.Monitor` and reflection. The check runs as a tower
+//! unless `protect_monitoring`, `acrnav.v1.Monitor`, reflection and the Prometheus endpoint
+//! (`GET /metrics`, checked in [`crate::metrics`]: 401 without the token). The check runs as a tower
 //! layer in front of every service, so a refused request never reaches a handler: it changes
 //! nothing and costs one header comparison (constant time).
 
@@ -62,7 +63,8 @@ pub struct SecurityArgs {
     /// The private key of `--tls-cert` (PEM).
     #[arg(long, value_name = "FILE", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
-    /// Require the token for monitoring (`Monitor`, reflection) too; health stays open.
+    /// Require the token for monitoring (`Monitor`, reflection, and `GET /metrics` on
+    /// `--metrics-listen`) too; health stays open.
     #[arg(long)]
     pub protect_monitoring: bool,
     /// The client side: CA, server name, token.
@@ -245,6 +247,17 @@ impl Security {
         self.rejected.load(Ordering::Relaxed)
     }
 
+    /// The `authorization` header `GET /metrics` must carry: the token's, with
+    /// `--protect-monitoring` and a token; `None` (open) otherwise.
+    pub(crate) fn metrics_credential(&self) -> Option<http::HeaderValue> {
+        if !self.protect_monitoring {
+            return None;
+        }
+        self.token
+            .as_ref()
+            .and_then(|t| http::HeaderValue::from_bytes(t.header.as_bytes()).ok())
+    }
+
     pub(crate) fn rejected_counter(&self) -> Arc<AtomicU64> {
         Arc::clone(&self.rejected)
     }
@@ -378,7 +391,7 @@ impl AuthPolicy {
     }
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+pub(crate) fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     if a.len() != b.len() {
         return false;
     }
