@@ -6,13 +6,13 @@ use std::sync::Arc;
 
 use acrnav_learner::PolicyNet;
 use acrnav_sim::analysis::SpinDetector;
-use acrnav_sim::{EnvConfig, Outcome, Scenario, VecEnv};
+use acrnav_sim::{EnvConfig, Outcome, RobotConfig, Scenario, VecEnv};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-/// Action dimension (v, omega).
-pub const ACT_DIM: usize = 2;
+/// Action dimension (v, omega), defined by the simulator.
+pub use acrnav_sim::ACT_DIM;
 
 /// One finished episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,8 +80,7 @@ pub struct Collector {
     noise: Normal<f32>,
     noise_std: f32,
     eps: Vec<f32>,
-    v_max: f32,
-    omega_max: f32,
+    robot: RobotConfig,
     returns: Vec<f32>,
     spin: Vec<SpinDetector>,
     /// Environment steps taken (summed over environments).
@@ -115,11 +114,7 @@ impl Collector {
             return Err(format!("exploration noise {noise_std} must be >= 0"));
         }
         let noise = Normal::new(0.0, 1.0).expect("standard normal");
-        let (v_max, omega_max, dt) = (
-            config.robot.v_max,
-            config.robot.omega_max,
-            config.episode.dt,
-        );
+        let (robot, dt) = (config.robot.clone(), config.episode.dt);
         let venv = VecEnv::new(scenario, config, envs, seed, false).map_err(|e| e.to_string())?;
         let obs_dim = venv.obs_dim();
         let spin = venv
@@ -140,8 +135,7 @@ impl Collector {
             noise,
             noise_std,
             eps: vec![0.0; envs * ACT_DIM],
-            v_max,
-            omega_max,
+            robot,
             returns: vec![0.0; envs],
             spin,
             venv,
@@ -187,14 +181,7 @@ impl Collector {
                 }
             }
         }
-        for (p, a) in self
-            .physical
-            .chunks_mut(ACT_DIM)
-            .zip(self.actions.chunks(ACT_DIM))
-        {
-            p[0] = (a[0] + 1.0) * 0.5 * self.v_max;
-            p[1] = a[1] * self.omega_max;
-        }
+        self.robot.to_physical(&self.actions, &mut self.physical);
         self.venv.step(&self.physical).map_err(|e| e.to_string())?;
         let b = &mut self.pending;
         b.obs.extend_from_slice(&self.obs);

@@ -54,8 +54,8 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 use tracing::{debug, info, warn};
 
-/// Action dimension (v, omega).
-const ACT_DIM: u32 = 2;
+/// Action dimension (v, omega) as the wire formats carry it; defined by the simulator.
+const ACT_DIM: u32 = acrnav_learner::agent::ACT_DIM as u32;
 /// An actor that reported within this is active: the count is what actors pace by, so a
 /// Deployment scaled up or down re-divides the learner's budget within seconds.
 const ACTIVE_ACTOR_WINDOW: Duration = Duration::from_secs(10);

@@ -19,8 +19,8 @@ use crate::error::LearnerError;
 use crate::fsio;
 use crate::net::{Actor, Critics, GaussianActor};
 
-/// Action dimension: (v, omega).
-pub const ACT_DIM: usize = 2;
+/// Action dimension: (v, omega), defined by the simulator.
+pub use acrnav_sim::ACT_DIM;
 
 /// A training batch as tensors (see `acrnav_replay::Batch`).
 #[derive(Debug)]

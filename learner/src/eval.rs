@@ -154,11 +154,7 @@ pub fn evaluate(
     act: &mut ActFn<'_>,
 ) -> Result<Vec<EpisodeRecord>, LearnerError> {
     let sim = |e: acrnav_sim::SimError| LearnerError::Input(e.to_string());
-    let (v_max, omega_max, dt) = (
-        config.robot.v_max,
-        config.robot.omega_max,
-        config.episode.dt,
-    );
+    let (robot, dt) = (config.robot.clone(), config.episode.dt);
     let mut venv = VecEnv::new(scenario, config, episodes, seed, false).map_err(sim)?;
     let mut detectors: Vec<SpinDetector> = venv
         .envs()
@@ -181,10 +177,7 @@ pub fn evaluate(
                 actions.len()
             )));
         }
-        for (p, a) in physical.chunks_mut(2).zip(actions.chunks(2)) {
-            p[0] = (a[0] + 1.0) * 0.5 * v_max;
-            p[1] = a[1] * omega_max;
-        }
+        robot.to_physical(&actions, &mut physical);
         venv.step(&physical).map_err(sim)?;
         for i in 0..episodes {
             if records[i].is_some() {

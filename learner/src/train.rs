@@ -537,7 +537,6 @@ impl Trainer {
     ) -> Result<(), LearnerError> {
         let n = self.cfg.train.num_envs;
         let d = self.cfg.layout().obs_dim();
-        let (v_max, omega_max) = (self.cfg.env.robot.v_max, self.cfg.env.robot.omega_max);
         let started = Instant::now();
         let wall_before = self.state.wall_seconds;
         let mut obs = self.venv.observations.clone();
@@ -566,10 +565,7 @@ impl Trainer {
             } else {
                 self.agent.act(&obs, true)?
             };
-            for (p, a) in physical.chunks_mut(2).zip(actions.chunks(2)) {
-                p[0] = (a[0] + 1.0) * 0.5 * v_max;
-                p[1] = a[1] * omega_max;
-            }
+            self.cfg.env.robot.to_physical(&actions, &mut physical);
             self.venv
                 .step(&physical)
                 .map_err(|e| LearnerError::Input(e.to_string()))?;

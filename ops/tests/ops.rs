@@ -113,25 +113,33 @@ async fn tls_token_health_and_metrics() {
     // Plaintext to the TLS port fails too.
     assert!(get_stats(&target, &Security::insecure()).await.is_err());
 
-    // Prometheus: the monitor's counters and the refusals.
-    let body = tokio::task::spawn_blocking(move || {
-        use std::io::{Read as _, Write as _};
-        let mut c = std::net::TcpStream::connect(metrics_addr).unwrap();
-        c.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
-            .unwrap();
-        let mut out = String::new();
-        c.read_to_string(&mut out).unwrap();
-        out
-    })
-    .await
-    .unwrap();
+    // Prometheus: protected like the rest of monitoring (401 without the token), then the
+    // monitor's counters and the refusals.
+    let scrape = |auth: &'static str| {
+        tokio::task::spawn_blocking(move || {
+            use std::io::{Read as _, Write as _};
+            let mut c = std::net::TcpStream::connect(metrics_addr).unwrap();
+            let req =
+                format!("GET /metrics HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n");
+            c.write_all(req.as_bytes()).unwrap();
+            let mut out = String::new();
+            c.read_to_string(&mut out).unwrap();
+            out
+        })
+    };
+    let refused = scrape("").await.unwrap();
+    assert!(refused.starts_with("HTTP/1.1 401"), "{refused}");
+    let body = scrape("Authorization: Bearer token-one-0123456789\r\n")
+        .await
+        .unwrap();
+    assert!(body.starts_with("HTTP/1.1 200"), "{body}");
     assert!(body.contains("text/plain; version=0.0.4"), "{body}");
     assert!(
         body.contains("acrnav_things_total{component=\"test\",instance=\"t0\"} 42"),
         "{body}"
     );
     assert!(
-        body.contains("acrnav_auth_rejected_total{component=\"test\",instance=\"t0\"} 2"),
+        body.contains("acrnav_auth_rejected_total{component=\"test\",instance=\"t0\"} 3"),
         "{body}"
     );
     stop.cancel();

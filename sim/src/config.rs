@@ -42,6 +42,23 @@ pub struct RobotConfig {
     pub omega_max: f32,
 }
 
+impl RobotConfig {
+    /// Maps policy outputs in [-1, 1] ([`crate::ACT_DIM`] per robot: v first, omega second) to
+    /// velocity commands: `v = (a0 + 1) / 2 * v_max`, `omega = a1 * omega_max`. The one mapping:
+    /// training, evaluation and the actor-workers all act through it.
+    pub fn to_physical(&self, normalized: &[f32], physical: &mut [f32]) {
+        debug_assert_eq!(normalized.len(), physical.len());
+        debug_assert_eq!(normalized.len() % crate::ACT_DIM, 0);
+        for (p, a) in physical
+            .chunks_exact_mut(crate::ACT_DIM)
+            .zip(normalized.chunks_exact(crate::ACT_DIM))
+        {
+            p[0] = (a[0] + 1.0) * 0.5 * self.v_max;
+            p[1] = a[1] * self.omega_max;
+        }
+    }
+}
+
 impl Default for RobotConfig {
     fn default() -> Self {
         Self {

@@ -35,6 +35,10 @@ impl Pose {
     }
 }
 
+/// Floats in an [`Action`] as the learners and every wire format see it: (v, omega). The one
+/// definition; every crate that sizes an action buffer uses this.
+pub const ACT_DIM: usize = 2;
+
 /// A velocity command.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize, Default)]
 pub struct Action {
