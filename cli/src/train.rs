@@ -160,7 +160,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
     })?;
     bar.finish();
-    plot_curves(&metrics, &curves, &title)?;
+    // A run shorter than `log_every` has no metrics to plot: the run itself succeeded.
+    if let Err(e) = plot_curves(&metrics, &curves, &title) {
+        eprintln!("no learning curves: {e:#}");
+    }
     eprintln!(
         "final checkpoint in {}; policy {}; curves {}",
         dir.join("checkpoint").display(),

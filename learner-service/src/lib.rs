@@ -282,8 +282,6 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     let server = tokio::spawn(
         ops.security
             .server(addr)?
-            .http2_keepalive_interval(Some(acrnav_ops::client::KEEPALIVE_INTERVAL))
-            .http2_keepalive_timeout(Some(acrnav_ops::client::KEEPALIVE_TIMEOUT))
             .add_service(health)
             .add_service(reflection)
             .add_service(
@@ -733,7 +731,18 @@ impl Policy for PolicyService {
             ));
         }
         let active = {
-            let mut actors = self.shared.actors.lock().expect("actors");
+            let mut actors = self
+                .shared
+                .actors
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            // Capped like the replay-server's table: made-up ids cannot grow it without bound.
+            acrnav_ops::limits::make_room(
+                &mut actors,
+                acrnav_ops::limits::MAX_TRACKED_ACTORS,
+                &r.actor_id,
+                |a| a.seen,
+            );
             actors.insert(
                 r.actor_id,
                 ActorSeen {

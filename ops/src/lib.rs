@@ -22,12 +22,15 @@
 //!   the client side, [`security::TokenInterceptor`].
 //! - [`client`]: endpoint settings, [`client::configure`], and [`client::connect_with_backoff`].
 //! - [`metrics`]: the text format, [`metrics::render`], and the endpoint, [`metrics::serve`].
+//! - [`limits`]: connections per server and per peer address, streams per connection;
+//!   [`incoming`], the accepted-connection stream every server serves from.
 //! - [`certs`]: a private CA and server certificate ([`certs::generate`], `acrnav certs`).
 //! - [`error`]: the crate's error, [`OpsError`].
 
 pub mod certs;
 pub mod client;
 pub mod error;
+pub mod limits;
 pub mod metrics;
 pub mod security;
 
@@ -151,12 +154,7 @@ impl Ops {
     }
 }
 
-/// The accepted connections of `listener` with `TCP_NODELAY` set: tonic's builder option does
-/// not reach sockets of an incoming stream made by hand, and without it a small reply (e.g.
-/// `GetStats`) waits ~40 ms for the peer's delayed ACK (Nagle).
-pub fn incoming(listener: TcpListener) -> tonic::transport::server::TcpIncoming {
-    tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true))
-}
+pub use limits::incoming;
 
 async fn bind_opt(
     addr: Option<SocketAddr>,

@@ -262,13 +262,23 @@ impl Security {
         Arc::clone(&self.rejected)
     }
 
-    /// A server builder with TLS (when configured) and the token check in front of every
-    /// service; warns when `addr` is not loopback and neither protects it.
+    /// A server builder with TLS (when configured), the token check in front of every service,
+    /// and the settings every acrnav server shares: HTTP/2 keep-alive (a dead client is
+    /// dropped), the wide flow-control windows of [`crate::client`], `TCP_NODELAY`, and
+    /// [`crate::limits::MAX_CONCURRENT_STREAMS`] per connection. Serve it from
+    /// [`crate::incoming`] (connection limits). Warns when `addr` is not loopback and neither
+    /// TLS nor a token protects it.
     pub fn server(
         &self,
         addr: std::net::SocketAddr,
     ) -> Result<Server<Stack<AuthLayer, NoLayer>>, OpsError> {
-        let mut builder = Server::builder();
+        let mut builder = Server::builder()
+            .http2_keepalive_interval(Some(crate::client::KEEPALIVE_INTERVAL))
+            .http2_keepalive_timeout(Some(crate::client::KEEPALIVE_TIMEOUT))
+            .initial_stream_window_size(Some(crate::client::STREAM_WINDOW_BYTES))
+            .initial_connection_window_size(Some(crate::client::CONNECTION_WINDOW_BYTES))
+            .max_concurrent_streams(Some(crate::limits::MAX_CONCURRENT_STREAMS))
+            .tcp_nodelay(true);
         if let Some((cert, key)) = &self.server_tls {
             let tls = ServerTlsConfig::new().identity(Identity::from_pem(cert, key));
             builder = builder.tls_config(tls).map_err(|e| OpsError::Tls {

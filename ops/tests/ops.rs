@@ -148,3 +148,84 @@ async fn tls_token_health_and_metrics() {
         t.await.unwrap();
     }
 }
+
+/// A `GetStats` call over a connection from `source` (a loopback address of this host).
+async fn stats_from(source: &str, addr: std::net::SocketAddr) -> Result<Stats, String> {
+    let source: std::net::SocketAddr = format!("{source}:0").parse().unwrap();
+    let connector = tower::service_fn(move |_: tonic::transport::Uri| async move {
+        let sock = tokio::net::TcpSocket::new_v4()?;
+        sock.bind(source)?;
+        let stream = sock.connect(addr).await?;
+        Ok::<_, std::io::Error>(hyper_util::rt::TokioIo::new(stream))
+    });
+    let ch = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect_timeout(Duration::from_secs(5))
+        .connect_with_connector(connector)
+        .await
+        .map_err(|e| format!("connect: {e}"))?;
+    let mut client = MonitorClient::new(ch);
+    match tokio::time::timeout(Duration::from_secs(5), client.get_stats(StatsRequest {})).await {
+        Ok(Ok(r)) => Ok(r.into_inner()),
+        Ok(Err(s)) => Err(format!("call: {s}")),
+        Err(_) => Err("call timed out".into()),
+    }
+}
+
+/// One address holding all its connections cannot crowd out another address; the server's
+/// open connections stay at the limit, and a slot given back serves the flooding address again.
+#[tokio::test]
+async fn a_flooding_address_is_capped_and_others_are_served() {
+    let listener = tokio::net::TcpListener::bind("0.0.0.0:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let limits = acrnav_ops::limits::ConnectionLimits {
+        total: 16,
+        per_ip: 4,
+    };
+    let (incoming, table) = acrnav_ops::limits::incoming_with(listener, limits);
+    let stop = CancellationToken::new();
+    let server = tokio::spawn(
+        Security::insecure()
+            .server(addr)
+            .expect("server")
+            .add_service(MonitorServer::new(Fixed))
+            .serve_with_incoming_shutdown(incoming, stop.clone().cancelled_owned()),
+    );
+    // The flood: 12 idle connections from 127.0.0.1, more than its share of 4.
+    let mut flood = Vec::new();
+    for _ in 0..12 {
+        flood.push(tokio::net::TcpStream::connect(addr).await.unwrap());
+    }
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while table.refused() < 8 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "refused {}",
+            table.refused()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(table.open(), 4, "the flood holds exactly its share");
+    assert!(
+        stats_from("127.0.0.1", addr).await.is_err(),
+        "a fifth connection from the flooding address is closed"
+    );
+    // Another address is served while the flood goes on.
+    let s = stats_from("127.0.0.2", addr)
+        .await
+        .expect("127.0.0.2 served");
+    assert_eq!(s.counters["things_total"], 42.0);
+    // The flood ends: its slots come back and the address is served again.
+    drop(flood);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        match stats_from("127.0.0.1", addr).await {
+            Ok(_) => break,
+            Err(e) => assert!(tokio::time::Instant::now() < deadline, "{e}"),
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    stop.cancel();
+    server.await.unwrap().unwrap();
+}

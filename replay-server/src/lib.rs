@@ -212,11 +212,6 @@ async fn serve(
     let server = ops
         .security
         .server(shared.local_addr)?
-        .http2_keepalive_interval(Some(acrnav_ops::client::KEEPALIVE_INTERVAL))
-        .http2_keepalive_timeout(Some(acrnav_ops::client::KEEPALIVE_TIMEOUT))
-        .initial_stream_window_size(Some(client::STREAM_WINDOW_BYTES))
-        .initial_connection_window_size(Some(client::CONNECTION_WINDOW_BYTES))
-        .tcp_nodelay(true)
         .add_service(health_service)
         .add_service(reflection)
         .add_service(replay)

@@ -23,9 +23,9 @@ use crate::limiter::{Blocked, RateLimiter};
 
 /// Episodes in the `success_rate_recent` window.
 pub const RECENT_EPISODES: usize = 100;
-/// Actors kept in the monitoring (any client can make up actor ids); a new one beyond this
-/// replaces the one seen least recently.
-const MAX_TRACKED_ACTORS: usize = 4096;
+// Actors kept in the monitoring (any client can make up actor ids); a new one beyond this
+// replaces the one seen least recently. One definition, shared with the learner.
+use acrnav_ops::limits::MAX_TRACKED_ACTORS;
 /// Seconds of history behind `insert_rate_per_s` and `sample_rate_per_s`.
 const RATE_WINDOW: Duration = Duration::from_secs(10);
 
@@ -435,16 +435,9 @@ impl Shared {
         if let Some(v) = policy_version {
             m.newest_policy = m.newest_policy.max(v);
         }
-        if m.actors.len() >= MAX_TRACKED_ACTORS
-            && !m.actors.contains_key(id)
-            && let Some(stalest) = m
-                .actors
-                .iter()
-                .min_by_key(|(_, a)| a.last_seen)
-                .map(|(k, _)| k.clone())
-        {
-            m.actors.remove(&stalest);
-        }
+        acrnav_ops::limits::make_room(&mut m.actors, MAX_TRACKED_ACTORS, &id.to_owned(), |a| {
+            a.last_seen
+        });
         let entry = m.actors.entry(id.to_owned()).or_insert(ActorEntry {
             transitions: 0,
             episodes: 0,
