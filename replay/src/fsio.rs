@@ -342,12 +342,13 @@ mod tests {
 
     #[test]
     fn write_atomic_replaces_and_leaves_no_temporary() {
-        let dir = tempdir();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let p = dir.join("a.json");
         write_atomic(&p, b"one").unwrap();
         write_atomic(&p, b"two").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
-        let names: Vec<_> = std::fs::read_dir(&dir)
+        let names: Vec<_> = std::fs::read_dir(dir)
             .unwrap()
             .map(|e| e.unwrap().file_name())
             .collect();
@@ -356,7 +357,8 @@ mod tests {
 
     #[test]
     fn temp_names_differ_and_stale_ones_are_removed() {
-        let dir = tempdir();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let p = dir.join("x");
         let (a, b) = (temp_name(&p), temp_name(&p));
         assert_ne!(a, b);
@@ -371,7 +373,7 @@ mod tests {
             std::os::unix::process::parent_id()
         ));
         std::fs::write(&live, b"in flight").unwrap();
-        assert_eq!(remove_stale_temps(&dir).unwrap(), 3);
+        assert_eq!(remove_stale_temps(dir).unwrap(), 3);
         assert!(!a.exists() && !b.exists() && !dead.exists());
         assert!(dir.join("keep").exists() && live.exists());
         assert_eq!(remove_stale_temps(&dir.join("missing")).unwrap(), 0);
@@ -379,20 +381,11 @@ mod tests {
 
     #[test]
     fn write_atomic_into_a_missing_folder_names_the_file() {
-        let dir = tempdir();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let p = dir.join("no/such/a.json");
         let e = write_atomic(&p, b"x").unwrap_err().to_string();
         assert!(e.contains("a.json"), "{e}");
-    }
-
-    fn tempdir() -> PathBuf {
-        let d = std::env::temp_dir().join(format!(
-            "acrnav-fsio-{}-{}",
-            std::process::id(),
-            temp_name(Path::new("t")).display()
-        ));
-        std::fs::create_dir_all(&d).unwrap();
-        d
     }
 
     /// A set whose two files agree: `payload` and the marker both hold `tag`.
@@ -420,8 +413,11 @@ mod tests {
 
     const MARKER: &str = "state.json";
 
-    fn scratch() -> CheckpointDir {
-        CheckpointDir::new(tempdir().join("learner"), MARKER)
+    /// A checkpoint folder in a temporary folder (removed when the first half drops).
+    fn scratch() -> (tempfile::TempDir, CheckpointDir) {
+        let tmp = tempfile::tempdir().unwrap();
+        let ck = CheckpointDir::new(tmp.path().join("learner"), MARKER);
+        (tmp, ck)
     }
 
     /// What a simulated crash returns.
@@ -447,7 +443,7 @@ mod tests {
                 Some(SwapStep::CurrentMovedAside),
                 Some(SwapStep::NewMovedIntoPlace),
             ] {
-                let ck = scratch();
+                let (_tmp, ck) = scratch();
                 if let Some(p) = prior {
                     ck.write(fill("A"), &mut no_failpoint).unwrap();
                     assert!(ck.write(fill("B"), &mut crash(p)).is_err());
@@ -481,14 +477,13 @@ mod tests {
                 ck.write(fill("D"), &mut no_failpoint).unwrap();
                 assert_eq!(newest_tag(&ck).as_deref(), Some("D"));
                 assert!(!ck.new_dir().exists() && !ck.old_dir().exists());
-                let _ = std::fs::remove_dir_all(ck.path().parent().unwrap());
             }
         }
     }
 
     #[test]
     fn a_failed_fill_keeps_the_previous_set() {
-        let ck = scratch();
+        let (_tmp, ck) = scratch();
         ck.write(fill("A"), &mut no_failpoint).unwrap();
         let full = |_: &Path| {
             Err(FsError::Io {
@@ -507,12 +502,11 @@ mod tests {
         );
         assert!(r.unwrap_err().to_string().contains(MARKER));
         assert_eq!(newest_tag(&ck).as_deref(), Some("A"));
-        let _ = std::fs::remove_dir_all(ck.path().parent().unwrap());
     }
 
     #[test]
     fn an_unmarked_folder_is_an_error_and_an_empty_one_is_none() {
-        let ck = scratch();
+        let (_tmp, ck) = scratch();
         assert!(ck.newest().unwrap().is_none());
         std::fs::create_dir_all(ck.path()).unwrap();
         assert!(ck.newest().unwrap().is_none());
@@ -522,6 +516,5 @@ mod tests {
             e.contains("incomplete") && e.contains(MARKER) && e.contains("learner"),
             "{e}"
         );
-        let _ = std::fs::remove_dir_all(ck.path().parent().unwrap());
     }
 }
