@@ -67,6 +67,12 @@ RUNS=(
   "ablations/acr-paper-coef-s0 configs/ablations/nav-acr-paper-coef.toml acr-td3 0 ACR-TD3 paper-weights"
   "ablations/acr-paper-coef-s1 configs/ablations/nav-acr-paper-coef.toml acr-td3 1 ACR-TD3 paper-weights"
   "ablations/gdis-acr-td3-s0 configs/ablations/nav-gdis.toml acr-td3 0 ACR-TD3 eq.10-reward"
+  "ablations/mild-slow-s0 configs/ablations/nav-mild-slow.toml acr-td3 0 ACR-TD3 mild-slow-penalty"
+  "ablations/mild-slow-s1 configs/ablations/nav-mild-slow.toml acr-td3 1 ACR-TD3 mild-slow-penalty"
+  "ablations/mild-slow-s2 configs/ablations/nav-mild-slow.toml acr-td3 2 ACR-TD3 mild-slow-penalty"
+  "ablations/history4-s0 configs/ablations/nav-history4.toml acr-td3 0 ACR-TD3 history-4"
+  "ablations/history4-s1 configs/ablations/nav-history4.toml acr-td3 1 ACR-TD3 history-4"
+  "ablations/history4-s2 configs/ablations/nav-history4.toml acr-td3 2 ACR-TD3 history-4"
 )
 
 one() { # archive name, config, algo, seed, label...
