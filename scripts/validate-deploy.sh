@@ -9,7 +9,9 @@
 #      references resolve (Services -> pods and named ports, volumes -> ConfigMaps/Secrets,
 #      mounts -> volumes, --replay/--learner addresses -> Services and pod DNS names), gRPC
 #      probes on each --health-listen port, resources, the non-root security context, the
-#      Prometheus annotations, and distributed.actors in the ConfigMap = the actors deployed.
+#      Prometheus annotations, distributed.actors in the ConfigMap = the actors deployed, no
+#      service-account token mounted, and NetworkPolicies that deny by default and admit only
+#      acrnav pods to each gRPC (--listen) port.
 # Tools go to .deps/k8s-tools (git-ignored), installed once with pip and reused after that.
 # Prints one line per overlay and exits non-zero naming the overlay and the object on failure.
 set -euo pipefail
@@ -143,6 +145,26 @@ def port_of(addr):
     return int(m.group(1)) if m else None
 
 
+def selects(selector, labels):
+    """A label selector (matchLabels only; matchExpressions count as selecting nothing) on labels."""
+    if selector.get("matchExpressions"):
+        return False
+    return all(labels.get(k) == v for k, v in selector.get("matchLabels", {}).items())
+
+
+def admits(ports, number, names):
+    """Whether a NetworkPolicy rule's ports (None: all) admit containerPort `number` named `names`."""
+    if not ports:
+        return True
+    for p in ports:
+        q = p.get("port")
+        if q is None or q in names:
+            return True
+        if isinstance(q, int) and q <= number <= p.get("endPort", q):
+            return True
+    return False
+
+
 def covered(path, mounts):
     return any(path == m or path.startswith(m.rstrip("/") + "/") for m in mounts)
 
@@ -219,6 +241,30 @@ def check(label, path):
         psc = pod.get("securityContext", {})
         if psc.get("runAsNonRoot") is not True or psc.get("runAsUser") != 10001:
             err(obj, "pod securityContext must set runAsNonRoot: true, runAsUser: 10001")
+        if pod.get("automountServiceAccountToken") is not False:
+            err(obj, "automountServiceAccountToken must be false (acrnav never calls the Kubernetes API)")
+        # NetworkPolicy: a default deny selects the pod, and every rule that admits one of its
+        # gRPC ports (each container's --listen) admits acrnav pods of the namespace only.
+        pols = [d for (k, _), d in objs.items() if k == "NetworkPolicy"
+                and selects(d["spec"].get("podSelector", {}), labels)
+                and "Ingress" in d["spec"].get("policyTypes", ["Ingress"])]
+        if not any(not d["spec"].get("ingress") for d in pols):
+            err(obj, "no default-deny NetworkPolicy (policyTypes [Ingress], no rules) selects its pods")
+        for c in pod.get("containers", []):
+            listen = port_of(flag(c.get("args", []), "listen"))
+            if listen is None:
+                continue
+            names = {p.get("name") for p in c.get("ports", []) if p["containerPort"] == listen}
+            for d in pols:
+                for rule in d["spec"].get("ingress") or []:
+                    if not admits(rule.get("ports"), listen, names):
+                        continue
+                    peers = rule.get("from") or []
+                    open_peers = [q for q in peers if set(q) != {"podSelector"}
+                                  or q["podSelector"].get("matchLabels", {}).get("app.kubernetes.io/name") != "acrnav"]
+                    if not peers or open_peers:
+                        err(obj, f"NetworkPolicy {d['metadata']['name']} admits gRPC port {listen} of container "
+                                 f"{c['name']} from beyond the acrnav pods: {peers or 'everyone'}")
         if kind == "StatefulSet":
             sn = spec.get("serviceName")
             if sn not in services:

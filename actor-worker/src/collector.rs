@@ -1,31 +1,17 @@
-//! Experience collection, free of any transport: `M` environments stepped together with the
-//! current policy plus Gaussian exploration noise (uniform random actions before the first
-//! policy arrives), the transitions of each vector step appended to a [`PendingBatch`].
+//! Experience collection, free of any transport: `M` environments stepped together through the
+//! learner's [`Rollout`] (the one rollout path `acrnav train` uses too) with the current policy
+//! plus Gaussian exploration noise (uniform random actions before the first policy arrives), the
+//! transitions of each vector step appended to a [`PendingBatch`].
 
 use std::sync::Arc;
 
 use acrnav_learner::PolicyNet;
-use acrnav_sim::analysis::SpinDetector;
-use acrnav_sim::{EnvConfig, Outcome, RobotConfig, Scenario, VecEnv};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+pub use acrnav_learner::rollout::EpisodeEnd;
+use acrnav_learner::rollout::{Acting, Rollout};
+use acrnav_sim::{EnvConfig, Scenario};
 
 /// Action dimension (v, omega), defined by the simulator.
 pub use acrnav_sim::ACT_DIM;
-
-/// One finished episode.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeEnd {
-    /// How it ended.
-    pub outcome: Outcome,
-    /// Undiscounted return.
-    pub episode_return: f32,
-    /// Control steps.
-    pub length: u32,
-    /// Whether the spin-in-place detector fired.
-    pub spinning: bool,
-}
 
 /// Transitions collected since the last send, as columns.
 #[derive(Debug, Default, Clone)]
@@ -70,34 +56,12 @@ impl PendingBatch {
 }
 
 /// Steps `M` environments and gathers their transitions.
+#[derive(Debug)]
 pub struct Collector {
-    venv: VecEnv,
-    obs_dim: usize,
-    obs: Vec<f32>,
-    actions: Vec<f32>,
-    physical: Vec<f32>,
-    rng: ChaCha8Rng,
-    noise: Normal<f32>,
+    rollout: Rollout,
     noise_std: f32,
-    eps: Vec<f32>,
-    robot: RobotConfig,
-    returns: Vec<f32>,
-    spin: Vec<SpinDetector>,
-    /// Environment steps taken (summed over environments).
-    pub env_steps: u64,
-    /// Episodes finished.
-    pub episodes: u64,
     /// Transitions waiting to be sent.
     pub pending: PendingBatch,
-}
-
-impl std::fmt::Debug for Collector {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Collector")
-            .field("envs", &self.venv.len())
-            .field("env_steps", &self.env_steps)
-            .finish_non_exhaustive()
-    }
 }
 
 impl Collector {
@@ -113,107 +77,57 @@ impl Collector {
         if !(noise_std.is_finite() && noise_std >= 0.0) {
             return Err(format!("exploration noise {noise_std} must be >= 0"));
         }
-        let noise = Normal::new(0.0, 1.0).expect("standard normal");
-        let (robot, dt) = (config.robot.clone(), config.episode.dt);
-        let venv = VecEnv::new(scenario, config, envs, seed, false).map_err(|e| e.to_string())?;
-        let obs_dim = venv.obs_dim();
-        let spin = venv
-            .envs()
-            .iter()
-            .map(|e| {
-                let mut d = SpinDetector::new(dt);
-                d.reset(e.info().pose);
-                d
-            })
-            .collect();
+        let rollout = Rollout::new(scenario, config, envs, seed).map_err(|e| e.to_string())?;
         Ok(Self {
-            obs: venv.observations.clone(),
-            obs_dim,
-            actions: vec![0.0; envs * ACT_DIM],
-            physical: vec![0.0; envs * ACT_DIM],
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x00AC_7012),
-            noise,
+            rollout,
             noise_std,
-            eps: vec![0.0; envs * ACT_DIM],
-            robot,
-            returns: vec![0.0; envs],
-            spin,
-            venv,
-            env_steps: 0,
-            episodes: 0,
             pending: PendingBatch::default(),
         })
     }
 
     /// Observation width.
     pub fn obs_dim(&self) -> usize {
-        self.obs_dim
+        self.rollout.obs_dim()
     }
 
     /// Environments.
     pub fn envs(&self) -> usize {
-        self.venv.len()
+        self.rollout.envs()
+    }
+
+    /// Environment steps taken (summed over environments).
+    pub fn env_steps(&self) -> u64 {
+        self.rollout.env_steps()
+    }
+
+    /// Episodes finished.
+    pub fn episodes(&self) -> u64 {
+        self.rollout.episodes()
     }
 
     /// One step of every environment; `policy` None means uniform random actions.
     pub fn step(&mut self, policy: Option<&PolicyNet>) -> Result<(), String> {
-        let n = self.venv.len();
-        let d = self.obs_dim;
-        match policy {
+        let std = self.noise_std;
+        let ended = match policy {
             Some(p) => {
-                for e in &mut self.eps {
-                    *e = self.noise.sample(&mut self.rng);
-                }
-                let a = p
-                    .act_exploring(&self.obs, &self.eps, self.noise_std)
-                    .map_err(|e| e.to_string())?;
-                if a.len() != n * ACT_DIM {
-                    return Err(format!(
-                        "policy returned {} actions for {n} environments",
-                        a.len()
-                    ));
-                }
-                self.actions.copy_from_slice(&a);
+                let mut act = |o: &[f32], eps: Option<&[f32]>| match eps {
+                    Some(e) => p.act_exploring(o, e, std),
+                    None => p.act(o),
+                };
+                self.rollout.step(Acting::Exploring(&mut act))
             }
-            None => {
-                for a in &mut self.actions {
-                    *a = self.rng.random_range(-1.0f32..=1.0);
-                }
-            }
+            None => self.rollout.step(Acting::Random),
         }
-        self.robot.to_physical(&self.actions, &mut self.physical);
-        self.venv.step(&self.physical).map_err(|e| e.to_string())?;
+        .map_err(|e| e.to_string())?;
+        self.pending.episodes.extend_from_slice(ended);
+        let t = self.rollout.transitions();
         let b = &mut self.pending;
-        b.obs.extend_from_slice(&self.obs);
-        b.actions.extend_from_slice(&self.actions);
-        b.rewards.extend_from_slice(&self.venv.rewards);
-        for i in 0..n {
-            let done = self.venv.terminated[i] || self.venv.truncated[i];
-            let src = if done {
-                &self.venv.final_observations
-            } else {
-                &self.venv.observations
-            };
-            b.next_obs.extend_from_slice(&src[i * d..(i + 1) * d]);
-            b.terminated.push(self.venv.terminated[i]);
-            b.truncated.push(self.venv.truncated[i]);
-            let info = &self.venv.infos[i];
-            self.returns[i] += self.venv.rewards[i];
-            self.spin[i].record(info.action, info.pose);
-            if done {
-                self.episodes += 1;
-                b.episodes.push(EpisodeEnd {
-                    outcome: info.outcome,
-                    episode_return: self.returns[i],
-                    length: info.step,
-                    spinning: self.spin[i].report().spun,
-                });
-                self.returns[i] = 0.0;
-                self.spin[i].reset(self.venv.envs()[i].info().pose);
-            }
-        }
-        self.obs.copy_from_slice(&self.venv.observations);
-        self.env_steps += n as u64;
+        b.obs.extend_from_slice(t.obs);
+        b.actions.extend_from_slice(t.actions);
+        b.rewards.extend_from_slice(t.rewards);
+        b.next_obs.extend_from_slice(t.next_obs);
+        b.terminated.extend_from_slice(t.terminated);
+        b.truncated.extend_from_slice(t.truncated);
         Ok(())
     }
 }

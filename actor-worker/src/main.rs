@@ -1,4 +1,5 @@
 //! `actor-worker`: see the crate docs of `acrnav-actor-worker`.
+use anyhow::Context;
 use clap::Parser;
 
 fn main() -> anyhow::Result<()> {
@@ -14,16 +15,8 @@ fn main() -> anyhow::Result<()> {
         .worker_threads(1)
         .enable_all()
         .build()?;
-    rt.block_on(acrnav_actor_worker::worker::run(args, async {
-        shutdown_signal().await;
-    }))
-}
-
-async fn shutdown_signal() {
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .expect("SIGTERM handler");
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-    }
+    rt.block_on(async {
+        let shutdown = acrnav_ops::shutdown_signal().context("installing the signal handlers")?;
+        acrnav_actor_worker::worker::run(args, shutdown).await
+    })
 }

@@ -245,10 +245,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
     };
     let side_stop = tokio_util::sync::CancellationToken::new();
     let side = ops.spawn_side_servers(monitor.clone(), health.clone(), &side_stop);
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
+    let reflection = acrnav_ops::reflection(&[acrnav_proto::v1::monitor_server::SERVICE_NAME])
         .context("building the reflection service")?;
     let server_stop = stop.clone();
     let server = tokio::spawn(
@@ -717,12 +714,12 @@ fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
         // Pacing.
         let learner_step = a.stats.learner_step.load(Ordering::Relaxed);
         let active = a.stats.active_actors.load(Ordering::Relaxed);
-        if collector.env_steps >= a.pace.allowed(learner_step, active) {
+        if collector.env_steps() >= a.pace.allowed(learner_step, active) {
             a.stats.paced_waits.fetch_add(1, Ordering::Relaxed);
             std::thread::sleep(Duration::from_millis(2));
             continue;
         }
-        if a.max_env_steps > 0 && collector.env_steps >= a.max_env_steps {
+        if a.max_env_steps > 0 && collector.env_steps() >= a.max_env_steps {
             break;
         }
         collector
@@ -730,7 +727,7 @@ fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("stepping the environments: {e}"))?;
         a.stats
             .env_steps
-            .store(collector.env_steps, Ordering::Relaxed);
+            .store(collector.env_steps(), Ordering::Relaxed);
         if collector.pending.len() >= a.batch_transitions {
             send(&mut sink, &mut collector.pending, a, &mut seq)?;
         }

@@ -47,6 +47,8 @@ spec:
     spec:
       terminationGracePeriodSeconds: 60
       enableServiceLinks: false
+      # acrnav never calls the Kubernetes API: no service-account token in the pod.
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001

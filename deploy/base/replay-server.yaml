@@ -50,6 +50,8 @@ spec:
       # Time for the final checkpoint of a full buffer on SIGTERM.
       terminationGracePeriodSeconds: 120
       enableServiceLinks: false
+      # acrnav never calls the Kubernetes API: no service-account token in the pod.
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001

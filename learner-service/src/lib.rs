@@ -262,11 +262,11 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     health_reporter
         .set_serving::<MonitorServer<MonitorService>>()
         .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .context("building the reflection service")?;
+    let reflection = acrnav_ops::reflection(&[
+        acrnav_proto::v1::policy_server::SERVICE_NAME,
+        acrnav_proto::v1::monitor_server::SERVICE_NAME,
+    ])
+    .context("building the reflection service")?;
     let policy_service = PolicyService {
         latest: policy_rx.clone(),
         shared: shared.clone(),

@@ -1,4 +1,5 @@
 //! `learner`: see the crate docs of `acrnav-learner-service`.
+use anyhow::Context;
 use clap::Parser;
 
 fn main() -> anyhow::Result<()> {
@@ -14,12 +15,8 @@ fn main() -> anyhow::Result<()> {
         .worker_threads(1)
         .enable_all()
         .build()?;
-    rt.block_on(acrnav_learner_service::run(args, async {
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .expect("SIGTERM handler");
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => {}
-            _ = term.recv() => {}
-        }
-    }))
+    rt.block_on(async {
+        let shutdown = acrnav_ops::shutdown_signal().context("installing the signal handlers")?;
+        acrnav_learner_service::run(args, shutdown).await
+    })
 }

@@ -18,6 +18,7 @@ use crate::config::{AgentConfig, Algo};
 use crate::error::LearnerError;
 use crate::fsio;
 use crate::net::{Actor, Critics, GaussianActor};
+use crate::policy::ActorRef;
 
 /// Action dimension: (v, omega), defined by the simulator.
 pub use acrnav_sim::ACT_DIM;
@@ -313,38 +314,38 @@ impl Agent {
     }
 
     /// Actions in [-1, 1] for `n` observations (row-major `obs`); with `explore`, Gaussian noise
-    /// (deterministic algorithms) or a policy sample (SAC), else the deterministic action.
+    /// (deterministic algorithms) or a policy sample (SAC) drawn from the agent's own generator,
+    /// else the deterministic action.
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<Vec<f32>, LearnerError> {
+        let noisy = explore
+            && (matches!(self.policy, Policy::Gaussian { .. }) || self.cfg.exploration_noise > 0.0);
         let d = self.layout.obs_dim();
-        if obs.is_empty() || !obs.len().is_multiple_of(d) {
-            return Err(LearnerError::Input(format!(
-                "observation length {} is not a multiple of {d}",
-                obs.len()
-            )));
+        if !noisy || obs.is_empty() || !obs.len().is_multiple_of(d) {
+            // Bad input is refused by the acting function without drawing noise.
+            return self.act_with_noise(obs, None);
         }
-        let n = (obs.len() / d) as i64;
-        let x = Tensor::from_slice(obs).view([n, d as i64]);
-        let a = tch::no_grad(|| match &self.policy {
-            Policy::Deterministic { actor, .. } => {
-                let a = actor.forward(&x);
-                if explore && self.cfg.exploration_noise > 0.0 {
-                    (a + randn(&mut self.rng, [n, ACT_DIM as i64]) * self.cfg.exploration_noise)
-                        .clamp(-1.0, 1.0)
-                } else {
-                    a
-                }
-            }
-            Policy::Gaussian { actor, .. } => {
-                if explore {
-                    actor
-                        .sample(&x, &randn(&mut self.rng, [n, ACT_DIM as i64]))
-                        .0
-                } else {
-                    actor.mode(&x)
-                }
-            }
-        });
-        Ok(Vec::<f32>::try_from(a.flatten(0, -1))?)
+        let rows = obs.len() / d;
+        let eps: Vec<f32> = (0..rows * ACT_DIM)
+            .map(|_| self.rng.sample::<f32, _>(rand_distr::StandardNormal))
+            .collect();
+        self.act_with_noise(obs, Some(&eps))
+    }
+
+    /// Actions for row-major `obs`; with `eps` (standard normal, [`ACT_DIM`] per row, drawn by
+    /// the caller: the rollout's generator) the exploring action at `exploration_noise`. Acts
+    /// through the same function as a loaded [`crate::PolicyNet`], so the trainer and an actor
+    /// holding this agent's policy take the same action from the same observation and noise.
+    pub fn act_with_noise(
+        &self,
+        obs: &[f32],
+        eps: Option<&[f32]>,
+    ) -> Result<Vec<f32>, LearnerError> {
+        let actor = match &self.policy {
+            Policy::Deterministic { actor, .. } => ActorRef::Deterministic(actor),
+            Policy::Gaussian { actor, .. } => ActorRef::Gaussian(actor),
+        };
+        let std = self.cfg.exploration_noise as f32;
+        crate::policy::act(actor, &self.layout, obs, eps.map(|e| (e, std)))
     }
 
     /// One gradient update on `batch`.

@@ -4,11 +4,11 @@
 
 use std::sync::Arc;
 
-use acrnav_sim::analysis::SpinDetector;
-use acrnav_sim::{Contact, EnvConfig, Outcome, Scenario, VecEnv};
+use acrnav_sim::{Contact, EnvConfig, Outcome, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::error::LearnerError;
+use crate::rollout::{Acting, Rollout};
 
 /// A batched policy: row-major observations to tanh actions.
 pub type ActFn<'a> = dyn FnMut(&[f32]) -> Result<Vec<f32>, LearnerError> + 'a;
@@ -153,54 +153,30 @@ pub fn evaluate(
     record_trajectories: bool,
     act: &mut ActFn<'_>,
 ) -> Result<Vec<EpisodeRecord>, LearnerError> {
-    let sim = |e: acrnav_sim::SimError| LearnerError::Input(e.to_string());
-    let (robot, dt) = (config.robot.clone(), config.episode.dt);
-    let mut venv = VecEnv::new(scenario, config, episodes, seed, false).map_err(sim)?;
-    let mut detectors: Vec<SpinDetector> = venv
-        .envs()
-        .iter()
-        .map(|e| {
-            let mut d = SpinDetector::new(dt);
-            d.reset(e.pose());
-            d
-        })
-        .collect();
-    let start_distance: Vec<f32> = venv.envs().iter().map(|e| e.info().goal_distance).collect();
-    let mut returns = vec![0.0f32; episodes];
+    let mut rollout = Rollout::new(scenario, config, episodes, seed)?;
+    let mut policy = |o: &[f32], _: Option<&[f32]>| act(o);
     let mut records: Vec<Option<EpisodeRecord>> = vec![None; episodes];
-    let mut physical = vec![0.0f32; 2 * episodes];
-    while records.iter().any(Option::is_none) {
-        let actions = act(&venv.observations)?;
-        if actions.len() != 2 * episodes {
-            return Err(LearnerError::Input(format!(
-                "policy returned {} values for {episodes} observations",
-                actions.len()
-            )));
-        }
-        robot.to_physical(&actions, &mut physical);
-        venv.step(&physical).map_err(sim)?;
-        for i in 0..episodes {
-            if records[i].is_some() {
+    let mut open = episodes;
+    while open > 0 {
+        let ended = rollout.step(Acting::Greedy(&mut policy))?.to_vec();
+        // Only each environment's first episode counts; later ones run on unrecorded.
+        for end in ended {
+            if records[end.env].is_some() {
                 continue;
             }
-            let info = &venv.infos[i];
-            returns[i] += venv.rewards[i];
-            detectors[i].record(info.action, info.pose);
-            if venv.terminated[i] || venv.truncated[i] {
-                let d = &detectors[i];
-                records[i] = Some(EpisodeRecord {
-                    outcome: info.outcome,
-                    steps: info.step,
-                    time: info.time,
-                    path_length: d.path_length(),
-                    start_distance: start_distance[i],
-                    hit: (info.outcome == Outcome::Collision).then_some(info.contact),
-                    episode_return: returns[i],
-                    spun: d.report().spun,
-                    goal: info.goal,
-                    trajectory: record_trajectories.then(|| d.positions().collect()),
-                });
-            }
+            open -= 1;
+            records[end.env] = Some(EpisodeRecord {
+                outcome: end.outcome,
+                steps: end.length,
+                time: end.time,
+                path_length: end.path_length,
+                start_distance: end.start_distance,
+                hit: end.contact,
+                episode_return: end.episode_return,
+                spun: end.spinning,
+                goal: end.goal,
+                trajectory: record_trajectories.then(|| rollout.trajectory(end.env).collect()),
+            });
         }
     }
     Ok(records

@@ -9,7 +9,9 @@
 //! - [`agent`]: the four algorithms' updates, checkpoints.
 //! - [`policy`]: the inference policy file and its loader.
 //! - [`fsio`]: durable writes and checkpoint sets (`acrnav_replay::fsio`, re-exported).
-//! - [`eval`]: deterministic evaluation, spin detection.
+//! - [`rollout`]: the one rollout path (actions, exploration, stepping, episode bookkeeping)
+//!   that training, evaluation and the actor-worker share.
+//! - [`eval`]: deterministic evaluation on a fixed episode set.
 //! - [`train`]: the in-process training loop, run directories, resume.
 
 pub mod acr;
@@ -21,6 +23,7 @@ pub mod eval;
 pub use acrnav_replay::fsio;
 pub mod net;
 pub mod policy;
+pub mod rollout;
 pub mod train;
 
 pub use acr::ObsLayout;
@@ -28,3 +31,4 @@ pub use agent::{Agent, TensorBatch, UpdateStats};
 pub use config::{AgentConfig, Algo};
 pub use error::LearnerError;
 pub use policy::PolicyNet;
+pub use rollout::{Acting, EpisodeEnd, Rollout};

@@ -9,10 +9,9 @@ use std::path::Path;
 use safetensors::tensor::{Dtype, TensorView};
 use tch::Tensor;
 
-use acrnav_sim::EnvConfig;
+use acrnav_sim::{ACT_DIM, EnvConfig};
 
 use crate::acr::ObsLayout;
-use crate::agent::ACT_DIM;
 use crate::config::Algo;
 use crate::error::LearnerError;
 use crate::net::{Actor, GaussianActor};
@@ -287,13 +286,6 @@ impl PolicyNet {
         eps: &[f32],
         noise_std: f32,
     ) -> Result<Vec<f32>, LearnerError> {
-        if eps.len() * self.layout.obs_dim() != obs.len() * ACT_DIM {
-            return Err(LearnerError::Input(format!(
-                "{} noise values for {} observation values",
-                eps.len(),
-                obs.len()
-            )));
-        }
         self.act_with(obs, Some((eps, noise_std)))
     }
 
@@ -302,29 +294,65 @@ impl PolicyNet {
         obs: &[f32],
         noise: Option<(&[f32], f32)>,
     ) -> Result<Vec<f32>, LearnerError> {
-        let d = self.layout.obs_dim();
-        if obs.is_empty() || !obs.len().is_multiple_of(d) {
-            return Err(LearnerError::Input(format!(
-                "observation length {} is not a multiple of {d}",
-                obs.len()
-            )));
-        }
-        if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
-            return Err(LearnerError::Input(format!(
-                "observation value {i} is not finite"
-            )));
-        }
-        let x = Tensor::from_slice(obs).view([(obs.len() / d) as i64, d as i64]);
-        let n = (obs.len() / d) as i64;
-        let eps = noise.map(|(e, std)| (Tensor::from_slice(e).view([n, ACT_DIM as i64]), std));
-        let a = tch::no_grad(|| match (&self.net, eps) {
-            (Net::Deterministic(actor), None) => actor.forward(&x),
-            (Net::Deterministic(actor), Some((e, std))) => {
-                (actor.forward(&x) + e * f64::from(std)).clamp(-1.0, 1.0)
-            }
-            (Net::Gaussian(actor), None) => actor.mode(&x),
-            (Net::Gaussian(actor), Some((e, _))) => actor.sample(&x, &e).0,
-        });
-        Ok(Vec::<f32>::try_from(a.flatten(0, -1))?)
+        let actor = match &self.net {
+            Net::Deterministic(a) => ActorRef::Deterministic(a),
+            Net::Gaussian(a) => ActorRef::Gaussian(a),
+        };
+        act(actor, &self.layout, obs, noise)
     }
+}
+
+/// An actor network, borrowed: the agent's live actor or a loaded policy's. [`act`] is the one
+/// place either of them acts.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum ActorRef<'a> {
+    /// DDPG, TD3, ACR-TD3.
+    Deterministic(&'a Actor),
+    /// SAC.
+    Gaussian(&'a GaussianActor),
+}
+
+/// Actions in [-1, 1] for row-major `obs` (checked: a whole number of rows, all finite). With
+/// `noise = Some((eps, std))` (`eps` standard normal, [`ACT_DIM`] values per row) the exploring
+/// action: the deterministic action plus `std * eps`, clamped, for the deterministic actors; the
+/// reparameterised sample `tanh(mean + sigma * eps)` for SAC (`std` unused). Without noise, the
+/// deterministic action or SAC's mode.
+pub(crate) fn act(
+    actor: ActorRef<'_>,
+    layout: &ObsLayout,
+    obs: &[f32],
+    noise: Option<(&[f32], f32)>,
+) -> Result<Vec<f32>, LearnerError> {
+    let d = layout.obs_dim();
+    if obs.is_empty() || !obs.len().is_multiple_of(d) {
+        return Err(LearnerError::Input(format!(
+            "observation length {} is not a multiple of {d}",
+            obs.len()
+        )));
+    }
+    if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
+        return Err(LearnerError::Input(format!(
+            "observation value {i} is not finite"
+        )));
+    }
+    let n = obs.len() / d;
+    if let Some((eps, _)) = noise
+        && eps.len() != n * ACT_DIM
+    {
+        return Err(LearnerError::Input(format!(
+            "{} noise values for {n} observations ({ACT_DIM} per row)",
+            eps.len()
+        )));
+    }
+    let x = Tensor::from_slice(obs).view([n as i64, d as i64]);
+    let eps = noise.map(|(e, std)| (Tensor::from_slice(e).view([n as i64, ACT_DIM as i64]), std));
+    let a = tch::no_grad(|| match (actor, eps) {
+        (ActorRef::Deterministic(actor), None) => actor.forward(&x),
+        (ActorRef::Deterministic(actor), Some((e, std))) => {
+            (actor.forward(&x) + e * f64::from(std)).clamp(-1.0, 1.0)
+        }
+        (ActorRef::Gaussian(actor), None) => actor.mode(&x),
+        (ActorRef::Gaussian(actor), Some((e, _))) => actor.sample(&x, &e).0,
+    });
+    Ok(Vec::<f32>::try_from(a.flatten(0, -1))?)
 }

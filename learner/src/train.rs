@@ -21,9 +21,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use acrnav_replay::{Batch, ReplayBuffer, TransitionsRef};
-use acrnav_sim::{EnvConfig, Outcome, RewardTerms, Scenario, VecEnv};
-use rand::{Rng, SeedableRng};
+use acrnav_replay::{Batch, ReplayBuffer};
+use acrnav_sim::{EnvConfig, Outcome, Scenario};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -33,6 +33,7 @@ use crate::config::{AgentConfig, Algo};
 use crate::error::LearnerError;
 use crate::eval::{EvalSummary, evaluate};
 use crate::fsio;
+use crate::rollout::{Acting, Rollout};
 
 /// Loop settings (`[train]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -292,22 +293,7 @@ struct EpisodeStat {
     terms: [f32; 7],
 }
 
-fn terms_array(t: &RewardTerms) -> [f32; 7] {
-    [
-        t.termination,
-        t.heading,
-        t.goal_distance,
-        t.obstacle_distance,
-        t.linear_velocity,
-        t.angular_velocity,
-        t.step,
-    ]
-}
-
-/// Names of the seven reward terms, in `terms` order.
-pub const TERM_NAMES: [&str; 7] = [
-    "r_term", "r_yaw", "r_gdis", "r_odis", "r_v", "r_w", "r_step",
-];
+pub use crate::rollout::TERM_NAMES;
 
 /// What the loop reports to its caller for a progress display.
 #[derive(Debug, Clone, Default)]
@@ -340,12 +326,10 @@ pub struct Trainer {
     dir: PathBuf,
     agent: Agent,
     replay: ReplayBuffer,
-    venv: VecEnv,
+    rollout: Rollout,
     rng: ChaCha8Rng,
     state: TrainerState,
     recent: VecDeque<EpisodeStat>,
-    ep_returns: Vec<f32>,
-    ep_terms: Vec<[f32; 7]>,
     batch: Batch,
     window_stats: Vec<UpdateStats>,
 }
@@ -462,23 +446,12 @@ impl Trainer {
         };
         state.sittings += 1;
         let scenario = load_scenario(&cfg.scenario)?;
-        // Each sitting's environments get their own seed so a resumed run does not replay episodes.
-        let env_seed = cfg
-            .seed
-            .wrapping_mul(1_000_003)
-            .wrapping_add(u64::from(state.sittings));
-        let venv = VecEnv::new(
+        let rollout = Rollout::new(
             scenario,
             Arc::new(cfg.env.clone()),
             cfg.train.num_envs,
-            env_seed,
-            false,
-        )
-        .map_err(|e| LearnerError::Config {
-            field: "scenario".into(),
-            message: e.to_string(),
-        })?;
-        let n = cfg.train.num_envs;
+            sitting_seed(cfg.seed, state.sittings),
+        )?;
         let recent = state.recent.iter().copied().collect();
         let mut agent = agent;
         agent.set_env_config(cfg.env.clone());
@@ -487,12 +460,10 @@ impl Trainer {
             dir: dir.to_owned(),
             agent,
             replay,
-            venv,
+            rollout,
             rng,
             state,
             recent,
-            ep_returns: vec![0.0; n],
-            ep_terms: vec![[0.0; 7]; n],
             window_stats: Vec::new(),
             cfg,
         })
@@ -536,14 +507,8 @@ impl Trainer {
         progress: &mut dyn FnMut(&Progress),
     ) -> Result<(), LearnerError> {
         let n = self.cfg.train.num_envs;
-        let d = self.cfg.layout().obs_dim();
         let started = Instant::now();
         let wall_before = self.state.wall_seconds;
-        let mut obs = self.venv.observations.clone();
-        let mut next_obs = vec![0.0f32; n * d];
-        let mut physical = vec![0.0f32; 2 * n];
-        let mut term = vec![false; n];
-        let mut trunc = vec![false; n];
         let mut next_log =
             (self.state.env_steps / self.cfg.train.log_every + 1) * self.cfg.train.log_every;
         let every = |k: u64, x: u64| k.checked_div(x).map_or(u64::MAX, |q| (q + 1) * x);
@@ -558,58 +523,28 @@ impl Trainer {
             if self.state.env_steps >= self.cfg.train.total_env_steps || out_of_time || stop() {
                 break;
             }
-            let actions: Vec<f32> = if self.state.env_steps < self.cfg.train.warmup_steps {
-                (0..2 * n)
-                    .map(|_| self.rng.random_range(-1.0f32..=1.0))
-                    .collect()
+            let agent = &self.agent;
+            let mut policy = |o: &[f32], eps: Option<&[f32]>| agent.act_with_noise(o, eps);
+            let acting = if self.state.env_steps < self.cfg.train.warmup_steps {
+                Acting::Random
             } else {
-                self.agent.act(&obs, true)?
+                Acting::Exploring(&mut policy)
             };
-            self.cfg.env.robot.to_physical(&actions, &mut physical);
-            self.venv
-                .step(&physical)
-                .map_err(|e| LearnerError::Input(e.to_string()))?;
-            for i in 0..n {
-                let done = self.venv.terminated[i] || self.venv.truncated[i];
-                let src = if done {
-                    &self.venv.final_observations
-                } else {
-                    &self.venv.observations
-                };
-                next_obs[i * d..(i + 1) * d].copy_from_slice(&src[i * d..(i + 1) * d]);
-                term[i] = self.venv.terminated[i];
-                trunc[i] = self.venv.truncated[i];
-                let info = &self.venv.infos[i];
-                self.ep_returns[i] += self.venv.rewards[i];
-                for (acc, t) in self.ep_terms[i].iter_mut().zip(terms_array(&info.reward)) {
-                    *acc += t;
-                }
-                if done {
-                    self.state.episodes += 1;
-                    self.recent.push_back(EpisodeStat {
-                        outcome: info.outcome,
-                        ret: self.ep_returns[i],
-                        len: info.step,
-                        terms: self.ep_terms[i],
-                    });
-                    if self.recent.len() > 100 {
-                        self.recent.pop_front();
-                    }
-                    self.ep_returns[i] = 0.0;
-                    self.ep_terms[i] = [0.0; 7];
+            for end in self.rollout.step(acting)? {
+                self.state.episodes += 1;
+                self.recent.push_back(EpisodeStat {
+                    outcome: end.outcome,
+                    ret: end.episode_return,
+                    len: end.length,
+                    terms: end.terms,
+                });
+                if self.recent.len() > 100 {
+                    self.recent.pop_front();
                 }
             }
             self.replay
-                .push_batch(TransitionsRef {
-                    obs: &obs,
-                    actions: &actions,
-                    rewards: &self.venv.rewards,
-                    next_obs: &next_obs,
-                    terminated: &term,
-                    truncated: &trunc,
-                })
+                .push_batch(self.rollout.transitions())
                 .map_err(|e| LearnerError::Input(e.to_string()))?;
-            obs.copy_from_slice(&self.venv.observations);
             self.state.env_steps += n as u64;
 
             if self.state.env_steps >= self.cfg.train.warmup_steps
@@ -818,6 +753,14 @@ impl Trainer {
 const TRAINER_STATE: &str = "trainer.json";
 
 /// `<run>/checkpoint/`, a set marked complete by [`TRAINER_STATE`].
+/// The seed of sitting `sitting` (1 for a new run, +1 per resume) of a run seeded `seed`: its
+/// environments and its rollout's action and noise generator ([`Rollout::new`]). Each sitting
+/// gets its own, so a resumed run does not replay episodes.
+pub fn sitting_seed(seed: u64, sitting: u32) -> u64 {
+    seed.wrapping_mul(1_000_003)
+        .wrapping_add(u64::from(sitting))
+}
+
 fn checkpoint_dir(run: &Path) -> fsio::CheckpointDir {
     fsio::CheckpointDir::new(run.join("checkpoint"), TRAINER_STATE)
 }

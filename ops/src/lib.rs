@@ -26,6 +26,8 @@
 //!   [`incoming`], the accepted-connection stream every server serves from.
 //! - [`certs`]: a private CA and server certificate ([`certs::generate`], `acrnav certs`).
 //! - [`error`]: the crate's error, [`OpsError`].
+//! - [`reflection`]: the reflection service of a server, advertising only what it serves.
+//! - [`shutdown_signal`]: Ctrl-C / SIGTERM handlers, registered before the server starts.
 
 pub mod certs;
 pub mod client;
@@ -44,6 +46,54 @@ use tonic_health::pb::health_server::{Health, HealthServer};
 use tracing::info;
 
 pub use error::OpsError;
+
+/// `grpc.health.v1.Health`, which every acrnav server serves.
+pub const HEALTH_SERVICE: &str = "grpc.health.v1.Health";
+/// `grpc.reflection.v1.ServerReflection`, which every acrnav server serves.
+pub const REFLECTION_SERVICE: &str = "grpc.reflection.v1.ServerReflection";
+
+/// Registers SIGINT (Ctrl-C) and SIGTERM handlers now, inside the Tokio runtime, and returns a
+/// future that resolves on the first of them: the `shutdown` every binary hands its server.
+///
+/// Registering at once, before the server binds or writes its address file, matters: a handler
+/// created inside an `async fn` exists only once that future is first polled, and a SIGTERM
+/// that arrives earlier (a supervisor stopping a server that is already serving) takes the
+/// default action, killing the process without its final checkpoint.
+pub fn shutdown_signal() -> std::io::Result<impl std::future::Future<Output = ()> + Send + 'static>
+{
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut interrupt = signal(SignalKind::interrupt())?;
+    let mut terminate = signal(SignalKind::terminate())?;
+    Ok(async move {
+        tokio::select! {
+            _ = interrupt.recv() => info!("SIGINT received"),
+            _ = terminate.recv() => info!("SIGTERM received"),
+        }
+    })
+}
+
+/// The reflection service of a server whose own services are `served` (fully qualified, e.g.
+/// `acrnav_proto::v1::replay_server::SERVICE_NAME`): it lists those, health and itself, and no
+/// other service of the acrnav descriptors, so a stock client asking an actor for `Replay` is
+/// told it is not there instead of being offered it and getting `UNIMPLEMENTED`.
+pub fn reflection(
+    served: &[&str],
+) -> Result<
+    tonic_reflection::server::v1::ServerReflectionServer<
+        impl tonic_reflection::server::v1::ServerReflection,
+    >,
+    tonic_reflection::server::Error,
+> {
+    let mut builder = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .with_service_name(HEALTH_SERVICE)
+        .with_service_name(REFLECTION_SERVICE);
+    for name in served {
+        builder = builder.with_service_name(*name);
+    }
+    builder.build_v1()
+}
 pub use security::{AuthChannel, ClientSecurityArgs, Security, SecurityArgs};
 
 /// The operational flags of every acrnav server: access control, metrics and probe listeners.

@@ -2,15 +2,18 @@
 //!
 //! A checkpoint is [`ReplayBuffer::save`] to `<dir>/replay.bin` (durable: a uniquely named
 //! temporary file, fsynced, renamed over the old one, the folder fsynced; CRC-checked on load;
-//! what a crash left behind is removed at start). It runs on a blocking thread while holding the
-//! buffer's lock, so inserts and samples wait for its duration (see the crate docs for measured
-//! times) but no second copy of the buffer is made.
+//! what a crash left behind is removed at start) of a shadow copy ([`Mirror`]) kept beside the
+//! buffer: on a blocking thread, the rows inserted since the last checkpoint are copied into it a
+//! few MiB per hold of the buffer's lock (so an insert or sample waits milliseconds at most), and
+//! the copy, equal to the buffer at the moment the last hold ended, is written with the lock
+//! released. The price is memory: the copy is as large as the occupied buffer. `Checkpoint` calls
+//! are coalesced and spaced by `checkpoint.min_interval_s`.
 
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
-use acrnav_replay::ReplayBuffer;
+use acrnav_replay::{Mirror, ReplayBuffer};
 use tracing::{info, warn};
 
 use crate::config::ServerConfig;
@@ -77,24 +80,80 @@ pub(crate) async fn initial_buffer(config: &ServerConfig) -> Result<ReplayBuffer
     Ok(buffer)
 }
 
+/// Bytes copied per hold of the buffer lock: a few milliseconds of memcpy, so an insert or a
+/// sample waits at most about that long for a checkpoint.
+const COPY_BYTES_PER_HOLD: usize = 4 << 20;
+
 impl Shared {
-    /// Saves the buffer to `<dir>/replay.bin`; one checkpoint at a time.
+    /// The `Checkpoint` call: coalesced and spaced (see `checkpoint.min_interval_s`). Answered
+    /// with the last checkpoint when nothing was inserted since, or when a checkpoint that
+    /// started after this call arrived has finished meanwhile.
+    pub(crate) async fn checkpoint_requested(
+        self: &Arc<Self>,
+    ) -> Result<CheckpointRecord, ServerError> {
+        let arrived = Instant::now();
+        let mut mirror = self.checkpoint_lock.lock().await;
+        if let Some(last) = self.last_checkpoint() {
+            let total = self.core().buffer.total_inserted();
+            if last.total_inserted == total || last.started >= arrived {
+                return Ok(last);
+            }
+            let spacing = Duration::from_secs_f64(self.config.checkpoint.min_interval_s);
+            let ready = last.finished + spacing;
+            if ready > Instant::now() {
+                // Holding the lock: calls arriving meanwhile queue and are answered by this one.
+                tokio::select! {
+                    () = tokio::time::sleep_until(ready.into()) => {}
+                    () = self.shutdown.cancelled() => {}
+                }
+            }
+        }
+        self.checkpoint_locked(&mut mirror).await
+    }
+
+    /// Saves the buffer to `<dir>/replay.bin` now (periodic and final checkpoints); one
+    /// checkpoint at a time.
     pub(crate) async fn checkpoint(self: &Arc<Self>) -> Result<CheckpointRecord, ServerError> {
+        let mut mirror = self.checkpoint_lock.lock().await;
+        self.checkpoint_locked(&mut mirror).await
+    }
+
+    async fn checkpoint_locked(
+        self: &Arc<Self>,
+        mirror: &mut Option<Mirror>,
+    ) -> Result<CheckpointRecord, ServerError> {
         let dir = self
             .config
             .checkpoint
             .dir
             .clone()
             .ok_or(ServerError::NoCheckpointDir)?;
-        let _one_at_a_time = self.checkpoint_lock.lock().await;
         let shared = Arc::clone(self);
-        let result = tokio::task::spawn_blocking(move || save(&shared, &dir))
-            .await
-            .map_err(|e| ServerError::Task {
-                what: "checkpoint",
-                reason: e.to_string(),
-            })
-            .and_then(|r| r);
+        let taken = mirror.take();
+        // Copying and writing are blocking work: off the async threads.
+        let (back, result) = tokio::task::spawn_blocking(move || {
+            let mut m = match taken {
+                Some(m) => m,
+                None => match Mirror::new(&shared.core().buffer) {
+                    Ok(m) => m,
+                    Err(source) => {
+                        let e = ServerError::Replay {
+                            what: "allocating the checkpoint copy".into(),
+                            source,
+                        };
+                        return (None, Err(e));
+                    }
+                },
+            };
+            let result = save(&shared, &mut m, &dir);
+            (Some(m), result)
+        })
+        .await
+        .map_err(|e| ServerError::Task {
+            what: "checkpoint",
+            reason: e.to_string(),
+        })?;
+        *mirror = back;
         match &result {
             Ok(record) => {
                 info!(
@@ -102,6 +161,8 @@ impl Shared {
                     transitions = record.transitions,
                     bytes = record.bytes,
                     seconds = record.seconds,
+                    longest_lock_hold_s = record.longest_lock_hold_s,
+                    lock_holds = record.lock_holds,
                     "checkpoint written"
                 );
                 self.record_checkpoint(record.clone());
@@ -117,31 +178,44 @@ impl Shared {
     }
 }
 
-fn save(shared: &Shared, dir: &Path) -> Result<CheckpointRecord, ServerError> {
+/// Brings `mirror` up to date with the buffer, [`COPY_BYTES_PER_HOLD`] at a time under the
+/// buffer's lock, then writes the mirror with the lock released.
+fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRecord, ServerError> {
     std::fs::create_dir_all(dir).map_err(|source| ServerError::Io {
         what: format!("creating checkpoint directory {}", dir.display()),
         source,
     })?;
     let path = dir.join(crate::config::CHECKPOINT_FILE);
-    let start = Instant::now();
-    let (transitions, total_inserted) = {
+    let started = Instant::now();
+    let rows = (COPY_BYTES_PER_HOLD / mirror.buffer().bytes_per_transition().max(1)).max(1);
+    let (mut longest, mut holds) = (Duration::ZERO, 0u64);
+    loop {
         let core = shared.core();
-        core.buffer
-            .save(&path)
-            .map_err(|source| ServerError::Replay {
-                what: format!("saving {}", path.display()),
-                source,
-            })?;
-        (core.buffer.len() as u64, core.buffer.total_inserted())
-    };
-    let seconds = start.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let done = mirror.catch_up(&core.buffer, rows);
+        drop(core);
+        longest = longest.max(t.elapsed());
+        holds += 1;
+        if done {
+            break;
+        }
+    }
+    let copy = mirror.buffer();
+    copy.save(&path).map_err(|source| ServerError::Replay {
+        what: format!("saving {}", path.display()),
+        source,
+    })?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     Ok(CheckpointRecord {
         path,
-        transitions,
-        total_inserted,
+        transitions: copy.len() as u64,
+        total_inserted: copy.total_inserted(),
         bytes,
-        seconds,
+        seconds: started.elapsed().as_secs_f64(),
+        longest_lock_hold_s: longest.as_secs_f64(),
+        lock_holds: holds,
+        started,
+        finished: Instant::now(),
         at: SystemTime::now(),
     })
 }

@@ -185,6 +185,12 @@ pub struct CheckpointConfig {
     pub on_exit: Option<bool>,
     /// Restore `<dir>/replay.bin` on start when it exists.
     pub restore: bool,
+    /// The `Checkpoint` call starts a new checkpoint at most once per this many seconds after
+    /// the last one finished; calls in between wait, and calls that arrive while one waits or
+    /// runs are all answered by the next one to start (coalesced). A call when nothing was
+    /// inserted since the last checkpoint is answered with it at once. So no client can keep the
+    /// disk writing back to back. 0 = no spacing (coalescing still applies).
+    pub min_interval_s: f64,
 }
 
 impl Default for CheckpointConfig {
@@ -194,6 +200,7 @@ impl Default for CheckpointConfig {
             every_s: 0.0,
             on_exit: None,
             restore: true,
+            min_interval_s: 2.0,
         }
     }
 }
@@ -433,6 +440,12 @@ impl ServerConfig {
         if !(c.every_s.is_finite() && (0.0..=MAX_SECONDS).contains(&c.every_s)) {
             return Err(invalid(
                 "checkpoint.every_s",
+                "must be a number of seconds from 0 to 1e9",
+            ));
+        }
+        if !(c.min_interval_s.is_finite() && (0.0..=MAX_SECONDS).contains(&c.min_interval_s)) {
+            return Err(invalid(
+                "checkpoint.min_interval_s",
                 "must be a number of seconds from 0 to 1e9",
             ));
         }

@@ -180,10 +180,10 @@ async fn serve(
             .set_service_status(name, ServingStatus::Serving)
             .await;
     }
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(acrnav_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    let reflection = acrnav_ops::reflection(&[
+        acrnav_proto::v1::replay_server::SERVICE_NAME,
+        acrnav_proto::v1::monitor_server::SERVICE_NAME,
+    ])?;
 
     let mut tasks = tokio::task::JoinSet::new();
     let ticker = Arc::clone(shared);

@@ -20,6 +20,7 @@ async fn main() -> anyhow::Result<()> {
         print!("{}", config.to_toml());
         return Ok(());
     }
+    let shutdown = acrnav_ops::shutdown_signal().context("installing the signal handlers")?;
     let listener = tokio::net::TcpListener::bind(&config.listen)
         .await
         .with_context(|| format!("cannot listen on {}", config.listen))?;
@@ -32,24 +33,7 @@ async fn main() -> anyhow::Result<()> {
     let ops = acrnav_ops::Ops::bind(&cli.ops)
         .await
         .context("TLS, token and side listeners")?;
-    acrnav_replay_server::run_with(config, listener, ops, shutdown_signal())
+    acrnav_replay_server::run_with(config, listener, ops, shutdown)
         .await
         .context("replay server failed")
-}
-
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::warn!(error = %e, "cannot watch SIGTERM; only Ctrl-C stops the server");
-            let _ = ctrl_c.await;
-            return;
-        }
-    };
-    tokio::select! {
-        _ = ctrl_c => tracing::info!("Ctrl-C received"),
-        _ = term.recv() => tracing::info!("SIGTERM received"),
-    }
 }

@@ -187,7 +187,7 @@ impl Replay for ReplayService {
         &self,
         _request: Request<v1::CheckpointRequest>,
     ) -> Result<Response<v1::CheckpointReply>, Status> {
-        match self.shared.checkpoint().await {
+        match self.shared.checkpoint_requested().await {
             Ok(record) => Ok(Response::new(v1::CheckpointReply {
                 path: record.path.display().to_string(),
                 transitions: record.transitions,

@@ -85,6 +85,13 @@ pub(crate) struct CheckpointRecord {
     pub(crate) total_inserted: u64,
     pub(crate) bytes: u64,
     pub(crate) seconds: f64,
+    /// The longest single hold of the buffer lock while copying (seconds).
+    pub(crate) longest_lock_hold_s: f64,
+    /// How many times the copy took the lock.
+    pub(crate) lock_holds: u64,
+    /// When it started and finished (for coalescing and spacing `Checkpoint` calls).
+    pub(crate) started: Instant,
+    pub(crate) finished: Instant,
     pub(crate) at: SystemTime,
 }
 
@@ -143,7 +150,9 @@ pub(crate) struct Shared {
     monitor: Mutex<Monitor>,
     started: Instant,
     pub(crate) shutdown: CancellationToken,
-    pub(crate) checkpoint_lock: tokio::sync::Mutex<()>,
+    /// One checkpoint at a time; holds the shadow copy the checkpoints write from (see
+    /// [`acrnav_replay::mirror`]), created by the first one.
+    pub(crate) checkpoint_lock: tokio::sync::Mutex<Option<acrnav_replay::Mirror>>,
     rng_streams: AtomicU64,
     waiting_samplers: AtomicU64,
     waiting_inserters: AtomicU64,
@@ -166,7 +175,7 @@ impl Shared {
             monitor: Mutex::new(Monitor::default()),
             started: Instant::now(),
             shutdown: CancellationToken::new(),
-            checkpoint_lock: tokio::sync::Mutex::new(()),
+            checkpoint_lock: tokio::sync::Mutex::new(None),
             rng_streams: AtomicU64::new(0),
             waiting_samplers: AtomicU64::new(0),
             waiting_inserters: AtomicU64::new(0),
@@ -487,6 +496,11 @@ impl Shared {
         self.monitor().last_checkpoint = Some(record);
     }
 
+    /// The last checkpoint, if any.
+    pub(crate) fn last_checkpoint(&self) -> Option<CheckpointRecord> {
+        self.monitor().last_checkpoint.clone()
+    }
+
     /// The last checkpoint's total-inserted count, if any.
     pub(crate) fn last_checkpoint_total(&self) -> Option<u64> {
         self.monitor()
@@ -684,6 +698,10 @@ impl Shared {
             gauges.insert("last_checkpoint_transitions".into(), cp.transitions as f64);
             gauges.insert("last_checkpoint_bytes".into(), cp.bytes as f64);
             gauges.insert("last_checkpoint_seconds".into(), cp.seconds);
+            gauges.insert(
+                "last_checkpoint_longest_lock_hold_s".into(),
+                cp.longest_lock_hold_s,
+            );
             labels.insert("last_checkpoint_path".into(), cp.path.display().to_string());
         }
         let mut actors: Vec<v1::ActorStatus> = m

@@ -14,6 +14,8 @@
 //! - [`buffer`]: [`ReplayBuffer`] (storage, insertion with validation, FIFO ring, read access) and
 //!   [`TransitionsRef`] / [`TransitionView`], the borrowed forms of transitions going in and out.
 //! - [`batch`]: [`Batch`], the sampled mini-batch, and uniform sampling.
+//! - [`mirror`]: [`Mirror`], a shadow copy brought up to date a bounded number of rows at a
+//!   time, so a checkpoint never holds a live buffer's lock for the whole copy or the write.
 //! - [`persist`]: `save` / `load` and the file format (version [`persist::FORMAT_VERSION`]).
 //! - [`error`]: [`ReplayError`], one enum for every failure.
 //! - [`fsio`]: durable writes (fsync, unique temporary names) and checkpoint sets, for every
@@ -50,8 +52,10 @@ pub mod batch;
 pub mod buffer;
 pub mod error;
 pub mod fsio;
+pub mod mirror;
 pub mod persist;
 
 pub use batch::Batch;
 pub use buffer::{DEFAULT_CAPACITY, ReplayBuffer, TransitionView, TransitionsRef};
 pub use error::ReplayError;
+pub use mirror::Mirror;

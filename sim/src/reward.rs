@@ -52,6 +52,27 @@ pub struct RewardTerms {
     pub total: Real,
 }
 
+impl RewardTerms {
+    /// Short names of the seven terms, in [`RewardTerms::parts`] order (the metrics' `r_*` keys).
+    pub const NAMES: [&'static str; 7] = [
+        "r_term", "r_yaw", "r_gdis", "r_odis", "r_v", "r_w", "r_step",
+    ];
+
+    /// The seven terms (not their sum) in equation 7's order: termination, heading, goal
+    /// distance, obstacle distance, linear velocity, angular velocity, step.
+    pub fn parts(&self) -> [Real; 7] {
+        [
+            self.termination,
+            self.heading,
+            self.goal_distance,
+            self.obstacle_distance,
+            self.linear_velocity,
+            self.angular_velocity,
+            self.step,
+        ]
+    }
+}
+
 /// What the reward of one step depends on.
 #[derive(Debug, Clone, Copy)]
 pub struct RewardInput {

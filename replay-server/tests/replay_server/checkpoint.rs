@@ -1,5 +1,6 @@
 //! Checkpoints: on demand and on exit, restored by a new server on the same directory with the
-//! same contents; periodic checkpoints; a checkpoint that does not fit the configuration.
+//! same contents; periodic checkpoints; coalesced `Checkpoint` calls; a checkpoint that does not
+//! fit the configuration.
 
 use acrnav_proto::{v1, validate};
 use acrnav_replay::ReplayBuffer;
@@ -86,6 +87,64 @@ async fn a_new_server_restores_the_same_contents() {
     let restored = ReplayBuffer::load(&path).unwrap();
     assert_same(&restored, &expected);
     check_view(&restored.get(49).unwrap(), 77);
+    server.stop().await.unwrap();
+}
+
+/// `Checkpoint` calls cannot keep the disk busy: a call with nothing new is answered with the
+/// last checkpoint, and a burst of calls is answered by one checkpoint, started no sooner than
+/// `checkpoint.min_interval_s` after the last, that holds every row inserted before the burst.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn checkpoint_calls_are_coalesced() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = with_dir(dir.path());
+    cfg.checkpoint.min_interval_s = 0.3;
+    cfg.checkpoint.on_exit = Some(false);
+    let server = TestServer::start(cfg).await;
+    let mut replay = server.replay().await;
+    insert_ok(&mut replay, vec![batch(0, 10)]).await;
+    let first = replay
+        .checkpoint(v1::CheckpointRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(first.transitions, 10);
+    let again = replay
+        .checkpoint(v1::CheckpointRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(again, first, "nothing new: the last checkpoint answers");
+    assert_eq!(counter(&server.stats().await, "checkpoints_total"), 1.0);
+
+    insert_ok(&mut replay, vec![batch(10, 5)]).await;
+    let mut calls = Vec::new();
+    for _ in 0..6 {
+        let mut c = server.replay().await;
+        calls.push(tokio::spawn(async move {
+            c.checkpoint(v1::CheckpointRequest {})
+                .await
+                .unwrap()
+                .into_inner()
+        }));
+    }
+    for call in calls {
+        assert_eq!(
+            call.await.unwrap().transitions,
+            15,
+            "every call sees the rows before it"
+        );
+    }
+    assert_eq!(
+        counter(&server.stats().await, "checkpoints_total"),
+        2.0,
+        "six calls, one checkpoint"
+    );
+    assert_eq!(
+        ReplayBuffer::load(&dir.path().join("replay.bin"))
+            .unwrap()
+            .total_inserted(),
+        15
+    );
     server.stop().await.unwrap();
 }
 

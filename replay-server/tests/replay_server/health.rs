@@ -1,4 +1,5 @@
-//! `grpc.health.v1` reports SERVING for the server and its services, reflection lists them.
+//! `grpc.health.v1` reports SERVING for the server and its services, reflection lists them and
+//! nothing else.
 
 use tokio_stream::StreamExt;
 use tonic_health::pb::HealthCheckRequest;
@@ -72,17 +73,20 @@ async fn reflection_lists_the_services() {
     let Some(MessageResponse::ListServicesResponse(list)) = reply.message_response else {
         panic!("unexpected reply {reply:?}");
     };
-    let names: Vec<&str> = list.service.iter().map(|s| s.name.as_str()).collect();
-    for expected in [
-        "acrnav.v1.Replay",
-        "acrnav.v1.Monitor",
-        "grpc.health.v1.Health",
-    ] {
-        assert!(
-            names.contains(&expected),
-            "{expected} missing from {names:?}"
-        );
-    }
+    let mut names: Vec<&str> = list.service.iter().map(|s| s.name.as_str()).collect();
+    names.sort_unstable();
+    // Exactly what this server serves: not `acrnav.v1.Policy`, which is in the same descriptor
+    // set but served by the learner (a stock client would otherwise be offered it and get
+    // UNIMPLEMENTED).
+    assert_eq!(
+        names,
+        [
+            "acrnav.v1.Monitor",
+            "acrnav.v1.Replay",
+            "grpc.health.v1.Health",
+            "grpc.reflection.v1.ServerReflection",
+        ]
+    );
     drop(replies);
     server.stop().await.unwrap();
 }

@@ -26,16 +26,7 @@ fn check(t: &RewardTerms, expected: [f64; 7], case: &str) {
     let names = [
         "R_term", "R_yaw", "R_gdis", "R_odis", "R_v", "R_w", "r (step)",
     ];
-    let got = [
-        t.termination,
-        t.heading,
-        t.goal_distance,
-        t.obstacle_distance,
-        t.linear_velocity,
-        t.angular_velocity,
-        t.step,
-    ];
-    for ((name, g), e) in names.iter().zip(got).zip(expected) {
+    for ((name, g), e) in names.iter().zip(t.parts()).zip(expected) {
         assert_close(g, e, 1e-4, format!("{case}: {name}"));
     }
     let sum: f64 = expected.iter().sum();
