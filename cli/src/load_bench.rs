@@ -13,7 +13,9 @@
 //! At the end it stops the children with SIGTERM and writes a Markdown report (`--out`):
 //! throughput (mean, and per-second min/max after the warm-up), insert latency percentiles (an
 //! exact sort of every post-warm-up latency), sampling and update rates under the load, RSS over
-//! time and its peak (`VmHWM`), buffer fill; optionally the same as JSON (`--json`).
+//! time and its peak (`VmHWM`), buffer fill; with `--checkpoint-every-s`, the replay-server's
+//! checkpoints and the insert latencies and learner waits during them beside those outside;
+//! optionally the same as JSON (`--json`).
 //!
 //! Children get `PR_SET_PDEATHSIG` (SIGTERM), so none outlives a killed benchmark; Ctrl-C ends the
 //! load early and still writes the report.
@@ -85,6 +87,11 @@ pub struct LoadBenchArgs {
     /// Seed of the random transitions.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The replay-server checkpoints every this many seconds during the load (into the work
+    /// folder; 0 = never), and the report gives the insert latencies and the learner's waiting
+    /// for batches during checkpoints beside those outside them.
+    #[arg(long, default_value_t = 0.0)]
+    pub checkpoint_every_s: f64,
 }
 
 /// A `kB` field of `/proc/<pid>/status` (`VmRSS`, `VmHWM`), in KiB.
@@ -283,6 +290,14 @@ struct Sample {
     buffer_size: Option<f64>,
     insert_rate_per_s: Option<f64>,
     updates_total: Option<f64>,
+    /// The learner's cumulative seconds spent waiting for batches.
+    learner_wait_s: Option<f64>,
+    /// The replay-server's last checkpoint: when it finished (Unix s), its duration and its
+    /// longest hold of the buffer lock (s).
+    checkpoint_unix_s: Option<f64>,
+    checkpoint_seconds: Option<f64>,
+    checkpoint_lock_hold_s: Option<f64>,
+    checkpoints_total: Option<f64>,
 }
 
 /// The exact `p`-quantile (nearest rank) of sorted values.
@@ -321,6 +336,9 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
     }
     if args.seconds.is_nan() || args.seconds <= 0.0 {
         bail!("--seconds must be positive");
+    }
+    if !(args.checkpoint_every_s.is_finite() && args.checkpoint_every_s >= 0.0) {
+        bail!("--checkpoint-every-s must be a number of seconds, 0 or more");
     }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let load_at_start = load_average();
@@ -374,9 +392,18 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
             args.capacity.to_string(),
             "--min-size-to-sample".into(),
             args.min_size_to_sample.to_string(),
-            "--checkpoint-every-s".into(),
-            "0".into(),
         ];
+        let mut replay_args = replay_args;
+        if args.checkpoint_every_s > 0.0 {
+            replay_args.extend([
+                "--checkpoint-dir".into(),
+                work.join("replay-checkpoint").display().to_string(),
+                "--checkpoint-every-s".into(),
+                args.checkpoint_every_s.to_string(),
+            ]);
+        } else {
+            replay_args.extend(["--checkpoint-every-s".into(), "0".into()]);
+        }
         procs.push(spawn(
             &replay_bin,
             &replay_args,
@@ -513,6 +540,8 @@ struct Measured {
     /// Seconds of load actually run (shorter when interrupted).
     load_s: f64,
     interrupted: bool,
+    /// Unix time of the load's start (to place the server's checkpoints on its clock).
+    started_unix: f64,
 }
 
 async fn measure(
@@ -557,6 +586,7 @@ async fn measure(
     let stop = Arc::new(AtomicBool::new(false));
     let acked = Arc::new(AtomicU64::new(0));
     let started = Instant::now();
+    let started_unix = unix_now();
     let tasks: Vec<_> = pools
         .into_iter()
         .enumerate()
@@ -609,6 +639,11 @@ async fn measure(
             buffer_size: stat(rs.as_ref(), "buffer_size"),
             insert_rate_per_s: stat(rs.as_ref(), "insert_rate_per_s"),
             updates_total: stat(ls.as_ref(), "updates_total"),
+            learner_wait_s: stat(ls.as_ref(), "waiting_for_batches_s"),
+            checkpoint_unix_s: stat(rs.as_ref(), "last_checkpoint_unix_s"),
+            checkpoint_seconds: stat(rs.as_ref(), "last_checkpoint_seconds"),
+            checkpoint_lock_hold_s: stat(rs.as_ref(), "last_checkpoint_longest_lock_hold_s"),
+            checkpoints_total: stat(rs.as_ref(), "checkpoints_total"),
         };
         if t - last_progress >= 5.0 {
             last_progress = t;
@@ -680,7 +715,40 @@ async fn measure(
         latencies,
         load_s,
         interrupted: was_interrupted,
+        started_unix,
     })
+}
+
+fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// One checkpoint the replay-server reported, on the load's clock.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct CheckpointWindow {
+    /// Seconds since the load began: start and end.
+    from_s: f64,
+    to_s: f64,
+    /// Its longest hold of the buffer lock (s).
+    lock_hold_s: f64,
+}
+
+/// What the load measured during checkpoints and outside them.
+#[derive(Debug, Clone, serde::Serialize)]
+struct DuringCheckpoints {
+    checkpoints: Vec<CheckpointWindow>,
+    /// Batches in flight during a checkpoint, and their latency p50 / p99 / max (µs).
+    batches_during: usize,
+    during_us: [f64; 3],
+    /// The same for the batches entirely outside checkpoints (after the warm-up).
+    batches_outside: usize,
+    outside_us: [f64; 3],
+    /// The learner's waiting for batches, seconds per second, in the per-second intervals that
+    /// overlap a checkpoint and in the others (after the warm-up).
+    learner_wait_during: Option<f64>,
+    learner_wait_outside: Option<f64>,
 }
 
 struct Report<'a> {
@@ -792,6 +860,78 @@ impl Report<'_> {
         }
     }
 
+    /// The checkpoints, and the latencies and learner waits during and outside them (None when
+    /// the run made no checkpoint).
+    fn during_checkpoints(&self) -> Option<DuringCheckpoints> {
+        let m = &self.measured;
+        let mut checkpoints: Vec<CheckpointWindow> = Vec::new();
+        for x in &m.samples {
+            let (Some(end), Some(secs)) = (x.checkpoint_unix_s, x.checkpoint_seconds) else {
+                continue;
+            };
+            let to_s = end - m.started_unix;
+            if checkpoints
+                .last()
+                .is_some_and(|c| (c.to_s - to_s).abs() < 1e-6)
+                || to_s < 0.0
+            {
+                continue;
+            }
+            checkpoints.push(CheckpointWindow {
+                from_s: to_s - secs,
+                to_s,
+                lock_hold_s: x.checkpoint_lock_hold_s.unwrap_or(f64::NAN),
+            });
+        }
+        if checkpoints.is_empty() {
+            return None;
+        }
+        let overlaps = |a: f64, b: f64| checkpoints.iter().any(|c| a <= c.to_s && b >= c.from_s);
+        let w = self.args.warmup;
+        let (mut during, mut outside): (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
+        for &(at, us) in &m.latencies {
+            let end = f64::from(at) / 1e3;
+            if end < w {
+                continue;
+            }
+            if overlaps(end - f64::from(us) / 1e6, end) {
+                during.push(us);
+            } else {
+                outside.push(us);
+            }
+        }
+        during.sort_unstable();
+        outside.sort_unstable();
+        let q = |v: &[u32]| {
+            [
+                quantile(v, 0.5),
+                quantile(v, 0.99),
+                v.last().map_or(f64::NAN, |&x| f64::from(x)),
+            ]
+        };
+        let (mut wd, mut td, mut wo, mut to) = (0.0, 0.0, 0.0, 0.0);
+        for p in m.samples.windows(2).filter(|p| p[0].t >= w) {
+            let (Some(a), Some(b)) = (p[0].learner_wait_s, p[1].learner_wait_s) else {
+                continue;
+            };
+            let dt = p[1].t - p[0].t;
+            if overlaps(p[0].t, p[1].t) {
+                (wd, td) = (wd + b - a, td + dt);
+            } else {
+                (wo, to) = (wo + b - a, to + dt);
+            }
+        }
+        Some(DuringCheckpoints {
+            checkpoints,
+            batches_during: during.len(),
+            during_us: q(&during),
+            batches_outside: outside.len(),
+            outside_us: q(&outside),
+            learner_wait_during: (td > 0.0).then(|| wd / td),
+            learner_wait_outside: (to > 0.0).then(|| wo / to),
+        })
+    }
+
     /// Rows of the memory-over-time table: one sample every `table_every` seconds, and the last.
     fn table_rows(&self) -> Vec<usize> {
         let s = &self.measured.samples;
@@ -836,9 +976,14 @@ impl Report<'_> {
         )?;
         writeln!(
             md,
-            "What runs: the real `replay-server` (gRPC only, `--no-shm`, capacity {}, `--min-size-to-sample {}`, no rate limiter, no checkpoints){}, and {} inserter tasks in this process (a {}-thread tokio runtime), each on its own HTTP/2 connection (the acrnav client settings: 8 MiB stream and 32 MiB connection windows, keep-alive) with one bidirectional `Insert` stream. An inserter keeps {} batches of {} transitions in flight: it sends a batch whenever an ack comes back. The transitions are random and valid (obs_dim {}, act_dim {}, finite values, at most one flag set), drawn once into 8 batches per inserter and resent with new sequence numbers, so the client spends its CPU on gRPC, not on random numbers. A batch's latency runs from handing it to the stream to receiving its `InsertAck`; with the window full it includes the wait behind the batches ahead of it on the same stream.\n",
+            "What runs: the real `replay-server` (gRPC only, `--no-shm`, capacity {}, `--min-size-to-sample {}`, no rate limiter, {}){}, and {} inserter tasks in this process (a {}-thread tokio runtime), each on its own HTTP/2 connection (the acrnav client settings: 8 MiB stream and 32 MiB connection windows, keep-alive) with one bidirectional `Insert` stream. An inserter keeps {} batches of {} transitions in flight: it sends a batch whenever an ack comes back. The transitions are random and valid (obs_dim {}, act_dim {}, finite values, at most one flag set), drawn once into 8 batches per inserter and resent with new sequence numbers, so the client spends its CPU on gRPC, not on random numbers. A batch's latency runs from handing it to the stream to receiving its `InsertAck`; with the window full it includes the wait behind the batches ahead of it on the same stream.\n",
             a.capacity,
             a.min_size_to_sample,
+            if a.checkpoint_every_s > 0.0 {
+                format!("a checkpoint every {} s", a.checkpoint_every_s)
+            } else {
+                "no checkpoints".into()
+            },
             if a.learner {
                 format!(
                     " and the real `learner` ({}, networks {:?}, batch {}, tau {}, `OMP_NUM_THREADS={}`, sampling with `SampleStream` as fast as it updates)",
@@ -1065,6 +1210,53 @@ impl Report<'_> {
             )?;
             prev = Some(x);
         }
+        if let Some(c) = self.during_checkpoints() {
+            writeln!(md, "\n## During checkpoints\n")?;
+            writeln!(
+                md,
+                "The replay-server checkpointed every {} s into the work folder (`--checkpoint-every-s`): each copies the rows inserted since the last one into its shadow copy, 4 MiB per hold of the buffer lock, then writes the copy to disk with the lock released. A batch counts as during a checkpoint when its time in flight overlaps one (start = end minus the server's reported duration).\n",
+                a.checkpoint_every_s
+            )?;
+            writeln!(md, "| metric | during checkpoints | outside |")?;
+            writeln!(md, "|---|---|---|")?;
+            writeln!(
+                md,
+                "| insert batches (after the warm-up) | {} | {} |",
+                c.batches_during, c.batches_outside
+            )?;
+            writeln!(
+                md,
+                "| insert-batch latency p50 / p99 / max (ms) | {:.2} / **{:.2}** / {:.2} | {:.2} / {:.2} / {:.2} |",
+                c.during_us[0] / 1e3,
+                c.during_us[1] / 1e3,
+                c.during_us[2] / 1e3,
+                c.outside_us[0] / 1e3,
+                c.outside_us[1] / 1e3,
+                c.outside_us[2] / 1e3
+            )?;
+            writeln!(
+                md,
+                "| learner waiting for batches (s per s) | {} | {} |",
+                opt(c.learner_wait_during, 3),
+                opt(c.learner_wait_outside, 3)
+            )?;
+            writeln!(
+                md,
+                "\n| checkpoint | from (s) | to (s) | duration (s) | longest lock hold (ms) |"
+            )?;
+            writeln!(md, "|---|---|---|---|---|")?;
+            for (i, k) in c.checkpoints.iter().enumerate() {
+                writeln!(
+                    md,
+                    "| {} | {:.1} | {:.1} | {:.2} | **{:.2}** |",
+                    i + 1,
+                    k.from_s,
+                    k.to_s,
+                    k.to_s - k.from_s,
+                    k.lock_hold_s * 1e3
+                )?;
+            }
+        }
         writeln!(md, "\n## What it shows\n")?;
         writeln!(md, "{}", self.shows(&sum))?;
         Ok(md)
@@ -1172,6 +1364,7 @@ impl Report<'_> {
                 "inserters": a.inserters, "batch": a.batch, "window": a.window,
                 "seconds": a.seconds, "warmup_s": a.warmup, "capacity": a.capacity,
                 "min_size_to_sample": a.min_size_to_sample, "learner": a.learner,
+                "checkpoint_every_s": a.checkpoint_every_s,
                 "algo": self.cfg.algo.name(), "threads": a.threads,
                 "bytes_per_transition": self.measured.info.bytes_per_transition,
                 "wire_bytes_per_batch": self.measured.wire_bytes_per_batch,
@@ -1202,6 +1395,7 @@ impl Report<'_> {
                 "cpu_cores_client": sum.cpu[2],
                 "exits": self.exits,
             },
+            "during_checkpoints": self.during_checkpoints(),
             "samples": self.measured.samples,
         })
     }
