@@ -1308,6 +1308,12 @@ impl Report<'_> {
                 self.measured.load_s - full_at,
                 lo - cols_mib,
             );
+            if a.checkpoint_every_s > 0.0 {
+                let _ = write!(
+                    p,
+                    "With checkpoints the top of that range is the checkpoints' shadow copy: from the first checkpoint on, a second {cols_mib:.0} MiB of columns that the rows are copied into before they are written ({hi:.0} MiB = twice the columns plus the rest). "
+                );
+            }
         } else if let (Some((b0, r0)), Some((b1, r1))) = (first, last) {
             let slope = if b1 > b0 {
                 (r1 - r0) * f64::from(1 << 20) / (b1 - b0)

@@ -14,6 +14,7 @@ use acrnav_proto::shm::{RowLayout, ShmBatchHeader, ShmLimits, ShmScratch};
 use proptest::prelude::*;
 
 use crate::alloc;
+use crate::common::f32_in;
 
 /// The failure the oracle expects: field and, for row checks, the row.
 type Verdict = Result<(), (&'static str, Option<usize>)>;
@@ -164,7 +165,7 @@ fn header() -> impl Strategy<Value = ShmBatchHeader> {
 /// Float bits of any kind: NaNs, infinities, subnormals, flags' 0/1 and near misses.
 fn float() -> impl Strategy<Value = f32> {
     prop_oneof![
-        4 => -100f32..100.0,
+        4 => f32_in(-100.0, 100.0),
         2 => prop_oneof![Just(0.0f32), Just(1.0f32), Just(-0.0f32)],
         1 => any::<u32>().prop_map(f32::from_bits),
         1 => prop_oneof![
@@ -219,7 +220,7 @@ proptest! {
         batches in prop::collection::vec(
             (
                 1usize..=16,
-                prop::collection::vec(-50f32..50.0, 16 * 93),
+                prop::collection::vec(f32_in(-50.0, 50.0), 16 * 93),
                 prop::collection::vec(any::<bool>(), 32),
                 0usize..6,
                 any::<u32>(),

@@ -21,6 +21,7 @@ use proptest::prelude::*;
 use prost::Message;
 
 use crate::alloc;
+use crate::common::f32_in;
 
 // ------------------------------------------------------------------ inputs
 
@@ -445,7 +446,7 @@ proptest! {
 /// few valid episode summaries.
 fn valid_batch(od: usize, ad: usize) -> impl Strategy<Value = v1::TransitionBatch> {
     let finite = prop_oneof![
-        8 => -1e3f32..1e3,
+        8 => f32_in(-1e3, 1e3),
         1 => prop_oneof![
             Just(f32::MAX),
             Just(f32::MIN),
@@ -464,7 +465,7 @@ fn valid_batch(od: usize, ad: usize) -> impl Strategy<Value = v1::TransitionBatc
             prop::collection::vec(any::<bool>(), n),
             prop::collection::vec(any::<bool>(), n),
             prop::collection::vec(
-                (0i32..=3, -500f32..500.0, any::<u32>(), any::<bool>()),
+                (0i32..=3, f32_in(-500.0, 500.0), any::<u32>(), any::<bool>()),
                 0..3,
             ),
             "[a-z0-9-]{0,20}",
@@ -543,13 +544,13 @@ fn mutation() -> impl Strategy<Value = Mutation> {
             .prop_map(|(c, d)| Mutation::Resize(c, d)),
         2 => (0usize..4, any::<prop::sample::Index>(), non_finite.clone())
             .prop_map(|(c, i, v)| Mutation::Poison(c, i, v)),
-        1 => (0usize..4, any::<prop::sample::Index>(), -10f32..10.0)
+        1 => (0usize..4, any::<prop::sample::Index>(), f32_in(-10.0, 10.0))
             .prop_map(|(c, i, v)| Mutation::Nudge(c, i, v)),
         1 => (any::<prop::sample::Index>(), prop_oneof![-2i32..=5, Just(i32::MIN), Just(i32::MAX)])
             .prop_map(|(i, v)| Mutation::Outcome(i, v)),
         1 => (any::<prop::sample::Index>(), non_finite.clone())
             .prop_map(|(i, v)| Mutation::EpisodeReturn(i, v)),
-        1 => (prop_oneof![0i32..=3, Just(4i32), Just(-1i32)], prop_oneof![-10f32..10.0, non_finite])
+        1 => (prop_oneof![0i32..=3, Just(4i32), Just(-1i32)], prop_oneof![f32_in(-10.0, 10.0), non_finite])
             .prop_map(|(o, r)| Mutation::PushEpisode(o, r)),
         1 => prop_oneof![0usize..=MAX_ACTOR_ID_BYTES + 1, Just(10_000usize)]
             .prop_map(Mutation::ActorId),

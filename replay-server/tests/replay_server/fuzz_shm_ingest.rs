@@ -41,7 +41,7 @@ fn sample() -> impl Strategy<Value = Sample> {
     ];
     let episodes = || prop_oneof![3 => 0u32..4, 1 => Just(u32::MAX), 1 => any::<u32>()];
     let float = prop_oneof![
-        8 => -100f32..100.0,
+        8 => f32_in(-100.0, 100.0),
         1 => any::<u32>().prop_map(f32::from_bits),
         1 => prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(0.5f32), Just(2.0f32)],
     ];

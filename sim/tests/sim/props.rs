@@ -7,7 +7,7 @@ use std::sync::Arc;
 use acrnav_sim::{Action, EnvConfig, NavEnv, Outcome, Scenario};
 use proptest::prelude::*;
 
-use crate::common::{builtin, clearance, pose};
+use crate::common::{builtin, clearance, f32_in, pose};
 
 fn config_with_noise(noise_std: f32) -> Arc<EnvConfig> {
     let mut c = EnvConfig::default();
@@ -17,7 +17,7 @@ fn config_with_noise(noise_std: f32) -> Arc<EnvConfig> {
 
 fn action_seq() -> impl Strategy<Value = Vec<(f32, f32)>> {
     // Slightly beyond the limits on both sides, to exercise clamping too.
-    prop::collection::vec((-0.1f32..0.7, -2.5f32..2.5), 1..120)
+    prop::collection::vec((f32_in(-0.1, 0.7), f32_in(-2.5, 2.5)), 1..120)
 }
 
 fn scenario_name() -> impl Strategy<Value = &'static str> {
@@ -187,10 +187,10 @@ proptest! {
 
     #[test]
     fn probe_ranges_within_bounds(
-        x in -4.0f32..4.0,
-        y in -3.0f32..3.0,
-        yaw in -PI..PI,
-        time in 0.0f32..200.0,
+        x in f32_in(-4.0, 4.0),
+        y in f32_in(-3.0, 3.0),
+        yaw in f32_in(-PI, PI),
+        time in f32_in(0.0, 200.0),
     ) {
         let scn = builtin("env3");
         let cfg = EnvConfig::default();
