@@ -61,7 +61,7 @@ pub struct WorkerArgs {
     pub run: String,
     /// shm, grpc or auto (overrides `distributed.transport`).
     #[arg(long)]
-    pub transport: Option<String>,
+    pub transport: Option<Transport>,
     /// Seed of the environments and of the exploration noise (default: config seed + 7919 * (index + 1)).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -193,14 +193,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("reading the config {}", args.config.display()))?;
     let cfg = TrainConfig::from_toml_str(&text, &args.config.display().to_string())?;
-    let transport = match args.transport.as_deref() {
-        None => cfg.distributed.transport,
-        Some("shm") => Transport::Shm,
-        Some("grpc") => Transport::Grpc,
-        Some("auto") => Transport::Auto,
-        Some(other) => anyhow::bail!("--transport `{other}`: expected shm, grpc or auto"),
-    };
-    let transport = match transport {
+    let transport = match args.transport.unwrap_or(cfg.distributed.transport) {
         Transport::Auto if is_local(&args.replay) => Transport::Shm,
         Transport::Auto => Transport::Grpc,
         t => t,
@@ -240,7 +233,7 @@ pub async fn run(args: WorkerArgs, shutdown: impl Future<Output = ()>) -> anyhow
         stats: stats.clone(),
         started,
         instance: actor_id.clone(),
-        transport: format!("{transport:?}").to_lowercase(),
+        transport: transport.name().to_owned(),
         algo: cfg.algo.name().to_owned(),
     };
     let side_stop = tokio_util::sync::CancellationToken::new();

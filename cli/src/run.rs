@@ -41,9 +41,9 @@ pub struct RunArgs {
     /// Actor-worker processes (overrides `distributed.actors`).
     #[arg(long)]
     pub actors: Option<usize>,
-    /// shm or grpc (overrides `distributed.transport`).
+    /// shm, grpc or auto (= shm on one machine; overrides `distributed.transport`).
     #[arg(long)]
-    pub transport: Option<String>,
+    pub transport: Option<Transport>,
     /// Environment-step budget (overrides `train.total_env_steps`).
     #[arg(long)]
     pub steps: Option<u64>,
@@ -106,12 +106,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if let Some(n) = args.actors {
         cfg.distributed.actors = n;
     }
-    if let Some(t) = &args.transport {
-        cfg.distributed.transport = match t.as_str() {
-            "shm" => Transport::Shm,
-            "grpc" => Transport::Grpc,
-            other => bail!("--transport `{other}`: expected shm or grpc"),
-        };
+    if let Some(t) = args.transport {
+        cfg.distributed.transport = t;
     }
     if let Some(s) = args.steps {
         cfg.train.total_env_steps = s;

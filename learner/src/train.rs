@@ -125,6 +125,42 @@ pub enum Transport {
     Auto,
 }
 
+impl Transport {
+    /// Every transport with its name (the config's and the flags' spelling).
+    pub const ALL: [(Transport, &'static str); 3] = [
+        (Transport::Shm, "shm"),
+        (Transport::Grpc, "grpc"),
+        (Transport::Auto, "auto"),
+    ];
+
+    /// Its name: `shm`, `grpc` or `auto`.
+    pub fn name(self) -> &'static str {
+        Self::ALL
+            .iter()
+            .find(|(t, _)| *t == self)
+            .map_or("auto", |(_, n)| n)
+    }
+}
+
+impl std::fmt::Display for Transport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Parses `shm`, `grpc` or `auto` (what `--transport` takes); the error names the choices.
+impl std::str::FromStr for Transport {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .iter()
+            .find(|(_, n)| *n == s)
+            .map(|(t, _)| *t)
+            .ok_or_else(|| format!("`{s}`: expected shm, grpc or auto"))
+    }
+}
+
 /// The distributed run's settings (section `[distributed]`). The rate of updates per environment
 /// step (`train.updates_per_step`), the warm-up (`train.warmup_steps`), the exploration noise and
 /// every hyperparameter are the in-process run's, so both runs train the same algorithm.

@@ -109,3 +109,22 @@ fn a_written_config_reads_back_equal() {
     let back = parse(&text).expect("parse what was written");
     assert_eq!(back, cfg, "round trip through:\n{text}");
 }
+
+/// `--transport` and `distributed.transport` spell the transports the same way: every name
+/// parses from a flag and from the config to the same value, and anything else is refused with
+/// the choices named.
+#[test]
+fn transport_names_agree_between_flags_and_config() {
+    use acrnav_learner::train::Transport;
+    for (transport, name) in Transport::ALL {
+        assert_eq!(name.parse::<Transport>(), Ok(transport), "flag `{name}`");
+        assert_eq!(transport.to_string(), name);
+        let cfg = parse(&format!(
+            "algo = \"td3\"\n[distributed]\ntransport = \"{name}\"\n"
+        ))
+        .expect(name);
+        assert_eq!(cfg.distributed.transport, transport, "config `{name}`");
+    }
+    let err = "tcp".parse::<Transport>().expect_err("tcp is no transport");
+    assert!(err.contains("shm, grpc or auto"), "{err}");
+}
