@@ -378,7 +378,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
 
     let mut procs: Vec<Proc> = Vec::new();
     let outcome = (|| -> Result<Measured> {
-        let replay_args: Vec<String> = vec![
+        let mut replay_args: Vec<String> = vec![
             "--listen".into(),
             "127.0.0.1:0".into(),
             "--addr-file".into(),
@@ -392,17 +392,14 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
             args.capacity.to_string(),
             "--min-size-to-sample".into(),
             args.min_size_to_sample.to_string(),
+            "--checkpoint-every-s".into(),
+            args.checkpoint_every_s.to_string(),
         ];
-        let mut replay_args = replay_args;
         if args.checkpoint_every_s > 0.0 {
             replay_args.extend([
                 "--checkpoint-dir".into(),
                 work.join("replay-checkpoint").display().to_string(),
-                "--checkpoint-every-s".into(),
-                args.checkpoint_every_s.to_string(),
             ]);
-        } else {
-            replay_args.extend(["--checkpoint-every-s".into(), "0".into()]);
         }
         procs.push(spawn(
             &replay_bin,

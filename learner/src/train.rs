@@ -126,19 +126,16 @@ pub enum Transport {
 }
 
 impl Transport {
-    /// Every transport with its name (the config's and the flags' spelling).
-    pub const ALL: [(Transport, &'static str); 3] = [
-        (Transport::Shm, "shm"),
-        (Transport::Grpc, "grpc"),
-        (Transport::Auto, "auto"),
-    ];
+    /// Every transport.
+    pub const ALL: [Transport; 3] = [Transport::Shm, Transport::Grpc, Transport::Auto];
 
-    /// Its name: `shm`, `grpc` or `auto`.
+    /// Its name, the config's and the flags' spelling: `shm`, `grpc` or `auto`.
     pub fn name(self) -> &'static str {
-        Self::ALL
-            .iter()
-            .find(|(t, _)| *t == self)
-            .map_or("auto", |(_, n)| n)
+        match self {
+            Transport::Shm => "shm",
+            Transport::Grpc => "grpc",
+            Transport::Auto => "auto",
+        }
     }
 }
 
@@ -154,9 +151,8 @@ impl std::str::FromStr for Transport {
 
     fn from_str(s: &str) -> Result<Self, String> {
         Self::ALL
-            .iter()
-            .find(|(_, n)| *n == s)
-            .map(|(t, _)| *t)
+            .into_iter()
+            .find(|t| t.name() == s)
             .ok_or_else(|| format!("`{s}`: expected shm, grpc or auto"))
     }
 }

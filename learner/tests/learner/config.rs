@@ -116,7 +116,8 @@ fn a_written_config_reads_back_equal() {
 #[test]
 fn transport_names_agree_between_flags_and_config() {
     use acrnav_learner::train::Transport;
-    for (transport, name) in Transport::ALL {
+    for transport in Transport::ALL {
+        let name = transport.name();
         assert_eq!(name.parse::<Transport>(), Ok(transport), "flag `{name}`");
         assert_eq!(transport.to_string(), name);
         let cfg = parse(&format!(
