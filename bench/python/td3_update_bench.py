@@ -30,6 +30,7 @@ Run from the repo root:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import math
@@ -74,6 +75,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     g.add_argument("--json", type=str, default=None, help="write results to this JSON file")
     g.add_argument("--adam-impl", choices=["default", "foreach", "for-loop", "fused"], default="default",
                    help="torch.optim.Adam implementation (default = what CleanRL gets on CPU)")
+    g.add_argument("--mode", choices=["eager", "bf16", "compile"], default="eager",
+                   help="eager fp32; bf16 = forward passes under torch.autocast('cpu', bfloat16) with fp32 "
+                        "weights and Adam state; compile = torch.compile of the actor and critics")
 
     g = p.add_argument_group("model / TD3")
     g.add_argument("--obs-dim", type=int, default=44)
@@ -84,6 +88,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     g.add_argument("--actor-lr", type=float, default=5e-4)
     g.add_argument("--critic-lr", type=float, default=5e-4)
     g.add_argument("--gamma", type=float, default=0.97)
+    g.add_argument("--reward-scale", type=float, default=1.0, help="rewards are multiplied by this in the target")
     g.add_argument("--tau", type=float, default=0.001)
     g.add_argument("--policy-noise", type=float, default=0.2)
     g.add_argument("--noise-clip", type=float, default=0.5)
@@ -96,6 +101,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     g.add_argument("--acr-obstacle-coef", type=float, default=0.1)
     g.add_argument("--acr-boundary-coef", type=float, default=0.1)
     g.add_argument("--acr-w-smooth-weight", type=float, default=2.0, help="weight of the w term in the smoothing term")
+    g.add_argument("--acr-form", choices=["literal", "predictive"], default="literal",
+                   help="eq. 5's d_t: read from the state (no action gradient), or predicted one step ahead "
+                        "under the proposed action (acrnav's default, learner/src/acr.rs)")
+    g.add_argument("--dt", type=float, default=0.1, help="control step in s (predictive eq. 5)")
     g.add_argument("--v-max", type=float, default=0.5, help="v = (a0 + 1) / 2 * v_max, in [0, v_max]")
     g.add_argument("--w-max", type=float, default=2.0, help="w = a1 * w_max, in [-w_max, w_max]")
     g.add_argument("--prev-v-index", type=int, default=42, help="obs column of previous v / v_max")
@@ -105,7 +114,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     g.add_argument("--safe-dist", type=float, default=0.35, help="D in psi(d)")
     g.add_argument("--obstacle-gain", type=float, default=10.0, help="psi(d) = gain * (D - d) for d < D")
     g.add_argument("--obstacle-decay", type=float, default=2.0, help="psi(d) = exp(-decay * d) for d >= D")
-    g.add_argument("--v-boundary", type=float, default=0.4, help="boundary term relu(v - v_boundary) * |w|")
+    g.add_argument("--v-boundary", type=float, default=0.3,
+                   help="eq. 6: v * |w| where v > v_boundary, else 0 (learner/src/acr.rs)")
     args = p.parse_args(argv)
     if args.critic_seconds is None:
         args.critic_seconds = args.seconds / 4.0
@@ -192,22 +202,36 @@ class TD3Learner:
         self.q_optimizer = optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()),
                                       lr=args.critic_lr, **kw)
         self.actor_optimizer = optim.Adam(list(self.actor.parameters()), lr=args.actor_lr, **kw)
+        if args.mode == "compile":
+            self.actor, self.target_actor = torch.compile(self.actor), torch.compile(self.target_actor)
+            self.qf1, self.qf2 = torch.compile(self.qf1), torch.compile(self.qf2)
+            self.qf1_target, self.qf2_target = torch.compile(self.qf1_target), torch.compile(self.qf2_target)
         self.global_step = 0
         self.last_qf_loss = float("nan")
         self.last_actor_loss = float("nan")
+
+    def nets(self):
+        """Context of every forward pass: bf16 autocast in --mode bf16 (weights, gradients, Adam
+        state and the loss arithmetic stay fp32), nothing otherwise."""
+        if self.args.mode == "bf16":
+            return torch.autocast("cpu", dtype=torch.bfloat16)
+        return contextlib.nullcontext()
 
     def critic_step(self, obs, actions, next_obs, rewards, terminated):
         a = self.args
         with torch.no_grad():
             clipped_noise = (torch.randn_like(actions) * a.policy_noise).clamp(-a.noise_clip, a.noise_clip)
-            next_state_actions = (self.target_actor(next_obs) + clipped_noise).clamp(-1.0, 1.0)
-            qf1_next_target = self.qf1_target(next_obs, next_state_actions)
-            qf2_next_target = self.qf2_target(next_obs, next_state_actions)
+            with self.nets():
+                next_state_actions = (self.target_actor(next_obs).float() + clipped_noise).clamp(-1.0, 1.0)
+                qf1_next_target = self.qf1_target(next_obs, next_state_actions).float()
+                qf2_next_target = self.qf2_target(next_obs, next_state_actions).float()
             min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
-            next_q_value = rewards.flatten() + (1 - terminated.flatten()) * a.gamma * min_qf_next_target.view(-1)
+            next_q_value = (rewards.flatten() * a.reward_scale
+                            + (1 - terminated.flatten()) * a.gamma * min_qf_next_target.view(-1))
 
-        qf1_a_values = self.qf1(obs, actions).view(-1)
-        qf2_a_values = self.qf2(obs, actions).view(-1)
+        with self.nets():
+            qf1_a_values = self.qf1(obs, actions).float().view(-1)
+            qf2_a_values = self.qf2(obs, actions).float().view(-1)
         qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
         qf2_loss = F.mse_loss(qf2_a_values, next_q_value)
         qf_loss = qf1_loss + qf2_loss
@@ -218,22 +242,34 @@ class TD3Learner:
         return qf_loss
 
     def acr_regularizer(self, obs, act):
+        """Equations 3-6 in the form of learner/src/acr.rs (`acr_terms`)."""
         a = self.args
         v = (act[:, 0] + 1.0) * (0.5 * a.v_max)
         w = act[:, 1] * a.w_max
         v_prev = obs[:, a.prev_v_index] * a.v_max
         w_prev = obs[:, a.prev_w_index] * a.w_max
         smooth = ((v - v_prev) ** 2).mean() + a.acr_w_smooth_weight * ((w - w_prev) ** 2).mean()
-        d = obs[:, : a.lidar_beams].min(dim=1).values * a.lidar_range
+        mins = obs[:, : a.lidar_beams].min(dim=1)
+        d = mins.values * a.lidar_range
+        if a.acr_form == "predictive":
+            # The nearest LiDAR point stays put while the robot moves v dt along the arc's
+            # mid-heading w dt / 2; eq. 5 is evaluated at the predicted clearance.
+            bearing = mins.indices.float() * (2.0 * math.pi / a.lidar_beams)
+            step = v * a.dt
+            mid = w * (0.5 * a.dt)
+            dx = d * torch.cos(bearing) - step * torch.cos(mid)
+            dy = d * torch.sin(bearing) - step * torch.sin(mid)
+            d = torch.sqrt(dx * dx + dy * dy + 1e-12)
         psi = torch.where(d < a.safe_dist, a.obstacle_gain * (a.safe_dist - d), torch.exp(-a.obstacle_decay * d))
         obstacle = psi.mean()
-        boundary = (F.relu(v - a.v_boundary) * w.abs()).mean()
+        boundary = torch.where(v > a.v_boundary, v * w.abs(), torch.zeros_like(v)).mean()
         return (a.acr_smooth_coef * smooth + a.acr_obstacle_coef * obstacle
                 + a.acr_boundary_coef * boundary)
 
     def actor_step(self, obs):
-        act = self.actor(obs)
-        actor_loss = -self.qf1(obs, act).mean()
+        with self.nets():
+            act = self.actor(obs).float()
+            actor_loss = -self.qf1(obs, act).float().mean()
         if self.args.acr:
             actor_loss = actor_loss + self.acr_regularizer(obs, act)
         self.actor_optimizer.zero_grad()
@@ -336,6 +372,7 @@ def main(argv=None) -> int:
         "hostname": platform.node(),
     }
     variant = "ACR-TD3" if args.acr else "TD3"
+    env["mode"] = args.mode
     print(f"torch {env['torch_version']} ({env['torch_path']})")
     print(f"threads: {env['threads']} intra-op, {env['interop_threads']} inter-op; cpu_count {env['cpu_count']}")
     print(f"cpu: {env['cpu_model']}")
@@ -343,7 +380,7 @@ def main(argv=None) -> int:
         print("loadavg: " + " ".join(f"{x:.2f}" for x in env["loadavg_at_start"]))
     print(f"variant: {variant}  obs {args.obs_dim} act {args.act_dim} hidden {args.hidden} "
           f"batch {args.batch_size} buffer {args.buffer_size} policy_delay {args.policy_delay} "
-          f"adam {args.adam_impl}")
+          f"adam {args.adam_impl} mode {args.mode}")
 
     replay = Replay(args)
     learner = TD3Learner(args)

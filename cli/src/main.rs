@@ -15,6 +15,7 @@
 mod bench;
 mod episodes;
 mod eval;
+mod learner_bench;
 mod load_bench;
 mod procs;
 mod render;
@@ -89,8 +90,9 @@ enum Command {
     DefaultConfig,
     /// Benchmarks the simulator and writes a Markdown report.
     Bench(bench::BenchArgs),
-    /// Benchmarks learner updates/s (optionally against PyTorch results) and writes a Markdown report.
-    BenchLearner(bench::LearnerBenchArgs),
+    /// Benchmarks learner updates/s, with `--python` against PyTorch side by side in one run, and
+    /// writes a Markdown report (raw measurements beside it as .json).
+    BenchLearner(learner_bench::LearnerBenchArgs),
     /// Benchmarks the replay-server under N concurrent gRPC inserters and the learner sampling:
     /// throughput, insert latency, resident memory over time -> `results/load-bench.md`.
     BenchLoad(load_bench::LoadBenchArgs),
@@ -175,7 +177,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => bench::run(&args),
-        Command::BenchLearner(args) => bench::run_learner(&args),
+        Command::BenchLearner(args) => learner_bench::run_learner(&args),
         Command::BenchLoad(args) => load_bench::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Run(args) => run::run(&args),

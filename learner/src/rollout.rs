@@ -30,8 +30,8 @@ use crate::error::LearnerError;
 /// Mixed into the environments' seed for the action and noise generator.
 pub const ACTION_SEED_SALT: u64 = 0x00AC_7012;
 
-/// Names of the seven reward terms (equation 7's parts), in [`RewardTerms::parts`] order.
-pub const TERM_NAMES: [&str; 7] = RewardTerms::NAMES;
+/// Names of the reward terms (equation 7's parts and the mover-approach term), in [`RewardTerms::parts`] order.
+pub const TERM_NAMES: [&str; RewardTerms::COUNT] = RewardTerms::NAMES;
 
 /// A policy: row-major observations and, when exploring, standard normal noise ([`ACT_DIM`]
 /// values per row) to actions in [-1, 1].
@@ -59,7 +59,7 @@ pub struct EpisodeEnd {
     /// Undiscounted return.
     pub episode_return: f32,
     /// Summed reward terms ([`TERM_NAMES`] order).
-    pub terms: [f32; 7],
+    pub terms: [f32; RewardTerms::COUNT],
     /// Control steps.
     pub length: u32,
     /// Simulated seconds.
@@ -88,7 +88,7 @@ pub struct Rollout {
     next_obs: Vec<f32>,
     rng: ChaCha8Rng,
     returns: Vec<f32>,
-    terms: Vec<[f32; 7]>,
+    terms: Vec<[f32; RewardTerms::COUNT]>,
     start_distance: Vec<f32>,
     spin: Vec<SpinDetector>,
     /// Environments whose episode ended in the last step (their detector is reset lazily, so the
@@ -142,7 +142,7 @@ impl Rollout {
             eps: vec![0.0; envs * ACT_DIM],
             rng: ChaCha8Rng::seed_from_u64(seed ^ ACTION_SEED_SALT),
             returns: vec![0.0; envs],
-            terms: vec![[0.0; 7]; envs],
+            terms: vec![[0.0; RewardTerms::COUNT]; envs],
             start_distance,
             spin,
             restart: vec![false; envs],
@@ -251,7 +251,7 @@ impl Rollout {
                     spinning: self.spin[i].report().spun,
                 });
                 self.returns[i] = 0.0;
-                self.terms[i] = [0.0; 7];
+                self.terms[i] = [0.0; RewardTerms::COUNT];
                 self.restart[i] = true;
             }
         }

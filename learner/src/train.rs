@@ -322,7 +322,7 @@ struct EpisodeStat {
     outcome: Outcome,
     ret: f32,
     len: u32,
-    terms: [f32; 7],
+    terms: [f32; acrnav_sim::RewardTerms::COUNT],
 }
 
 pub use crate::rollout::TERM_NAMES;

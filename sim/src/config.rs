@@ -274,6 +274,20 @@ pub struct RewardConfig {
     pub omega_coef: f32,
     /// `r`, eq. 7: constant reward every step. -1, as turtlebot3_drlnav.
     pub step: f32,
+    /// Mover-approach term (not in the paper; 0 = off, the paper's eq. 7):
+    /// `R_mov = -mover_coef * risk`, `risk` in [0, 1] from [`crate::reward::mover_risk`]: how
+    /// close, and how soon, the robot at its commanded velocity and each mover at its velocity
+    /// over the last step pass each other within `mover_horizon`. Shaping from the simulator's
+    /// own state (the policy never sees it): eq. 11 charges only the nearest surface now, so a
+    /// mover closing at 0.4 m/s costs nothing until it is within reach; this term charges the
+    /// course that leads there while turning or waiting can still avoid it.
+    pub mover_coef: f32,
+    /// Look-ahead of the mover-approach term in s. 2 s: a 0.4 m/s mover and the robot at 0.3 m/s
+    /// close 1.4 m, about the robot's sight of a crossing line at the movers' spacing.
+    pub mover_horizon: f32,
+    /// Clearance in m (beyond the collision distance) below which a predicted pass counts as a
+    /// near miss in the mover-approach term. 0.3 m: about one robot length.
+    pub mover_margin: f32,
 }
 
 impl Default for RewardConfig {
@@ -297,6 +311,9 @@ impl Default for RewardConfig {
             speed_coef: 10.0,
             omega_coef: 0.5,
             step: -1.0,
+            mover_coef: 0.0,
+            mover_horizon: 2.0,
+            mover_margin: 0.3,
         }
     }
 }
@@ -445,6 +462,7 @@ impl EnvConfig {
             ("reward.speed_coef", w.speed_coef),
             ("reward.omega_coef", w.omega_coef),
             ("reward.step", w.step),
+            ("reward.mover_coef", w.mover_coef),
         ];
         for (field, value) in fields {
             check(
@@ -455,6 +473,8 @@ impl EnvConfig {
             )?;
         }
         finite_positive(origin, "reward.obstacle_threshold", w.obstacle_threshold)?;
+        finite_positive(origin, "reward.mover_horizon", w.mover_horizon)?;
+        finite_positive(origin, "reward.mover_margin", w.mover_margin)?;
         Ok(())
     }
 }

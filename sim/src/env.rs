@@ -14,7 +14,7 @@ use crate::generator::Generator;
 use crate::geometry::{Real, Shape, wrap_angle};
 use crate::lidar::Lidar;
 use crate::motion::Mover;
-use crate::reward::{Outcome, RewardInput, RewardTerms, reward};
+use crate::reward::{MovingDisk, Outcome, RewardInput, RewardTerms, mover_risk, reward};
 use crate::scenario::{GoalOrder, Goals, Scenario};
 
 /// Planar pose.
@@ -124,6 +124,8 @@ pub struct NavEnv {
     lidar: Lidar,
     rng: ChaCha8Rng,
     movers: Vec<Mover>,
+    /// The movers' centres before the current step (scratch of the mover-approach reward).
+    mover_before: Vec<Point2<Real>>,
     /// Static shapes followed by the movers' current circles.
     shapes: Vec<Shape>,
     pose: Pose,
@@ -197,6 +199,7 @@ impl NavEnv {
             lidar,
             rng: ChaCha8Rng::seed_from_u64(mix_seed(seed)),
             movers,
+            mover_before: Vec::new(),
             shapes: Vec::with_capacity(scenario.statics.len() + scenario.dynamics.len()),
             pose,
             goal: start,
@@ -441,6 +444,32 @@ impl NavEnv {
         }
     }
 
+    /// [`mover_risk`] now, each mover at its average velocity over the last `elapsed` s (its
+    /// centre then is in `mover_before`), the robot at its commanded velocity.
+    fn mover_risk(&self, elapsed: Real) -> Real {
+        debug_assert_eq!(self.mover_before.len(), self.movers.len());
+        let inv = if elapsed > 0.0 { 1.0 / elapsed } else { 0.0 };
+        let movers = self
+            .movers
+            .iter()
+            .zip(&self.mover_before)
+            .map(|(m, before)| MovingDisk {
+                center: m.center(),
+                velocity: (m.center() - before) * inv,
+                radius: m.radius,
+            });
+        let (s, c) = self.pose.yaw.sin_cos();
+        let r = &self.config.reward;
+        mover_risk(
+            self.pose.position(),
+            Vector2::new(c, s) * self.prev_action.v,
+            movers,
+            self.config.episode.collision_distance,
+            r.mover_horizon,
+            r.mover_margin,
+        )
+    }
+
     /// Clamps a command to the robot's limits; rejects non-finite values.
     pub fn clamp_action(&self, action: Action) -> Result<Action> {
         if !action.v.is_finite() || !action.omega.is_finite() {
@@ -476,6 +505,12 @@ impl NavEnv {
         for m in &mut self.movers {
             m.begin_step(dt, &mut self.rng);
         }
+        let risk_on = self.config.reward.mover_coef != 0.0;
+        if risk_on {
+            self.mover_before.clear();
+            self.mover_before
+                .extend(self.movers.iter().map(Mover::center));
+        }
         let t0 = self.time;
         let mut outcome = Outcome::Running;
         for k in 1..=substeps {
@@ -508,6 +543,11 @@ impl NavEnv {
         let (goal_distance, heading_angle) = self.goal_geometry();
         let progress = self.prev_goal_distance - goal_distance;
         self.prev_goal_distance = goal_distance;
+        let risk = if risk_on {
+            self.mover_risk(self.time - t0)
+        } else {
+            0.0
+        };
         let terms = reward(
             &self.config.reward,
             &RewardInput {
@@ -518,6 +558,7 @@ impl NavEnv {
                 obstacle_distance: self.nearest.distance,
                 v: action.v,
                 omega: action.omega,
+                mover_risk: risk,
             },
         );
         self.info = self.make_info(outcome, action, terms);

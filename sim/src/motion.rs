@@ -220,6 +220,10 @@ impl Mover {
         }
     }
 
+    pub(crate) fn center(&self) -> Point2<Real> {
+        self.position
+    }
+
     pub(crate) fn max_speed(&self) -> Real {
         self.speed
     }

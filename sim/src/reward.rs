@@ -1,5 +1,6 @@
 //! The multilayer reward of the paper, equations 7-13, each term kept apart for logging.
 
+use nalgebra::{Point2, Vector2};
 use serde::Serialize;
 
 use crate::config::RewardConfig;
@@ -48,19 +49,24 @@ pub struct RewardTerms {
     pub angular_velocity: Real,
     /// `r`, the constant per-step reward.
     pub step: Real,
+    /// `R_mov`, the mover-approach term (not in the paper; 0 unless `reward.mover_coef` is set).
+    pub mover: Real,
     /// Their sum `R`.
     pub total: Real,
 }
 
 impl RewardTerms {
-    /// Short names of the seven terms, in [`RewardTerms::parts`] order (the metrics' `r_*` keys).
-    pub const NAMES: [&'static str; 7] = [
-        "r_term", "r_yaw", "r_gdis", "r_odis", "r_v", "r_w", "r_step",
+    /// Number of terms (not counting the sum).
+    pub const COUNT: usize = 8;
+
+    /// Short names of the terms, in [`RewardTerms::parts`] order (the metrics' `r_*` keys).
+    pub const NAMES: [&'static str; Self::COUNT] = [
+        "r_term", "r_yaw", "r_gdis", "r_odis", "r_v", "r_w", "r_step", "r_mov",
     ];
 
-    /// The seven terms (not their sum) in equation 7's order: termination, heading, goal
-    /// distance, obstacle distance, linear velocity, angular velocity, step.
-    pub fn parts(&self) -> [Real; 7] {
+    /// The terms (not their sum) in equation 7's order: termination, heading, goal distance,
+    /// obstacle distance, linear velocity, angular velocity, step; then the mover-approach term.
+    pub fn parts(&self) -> [Real; Self::COUNT] {
         [
             self.termination,
             self.heading,
@@ -69,6 +75,7 @@ impl RewardTerms {
             self.linear_velocity,
             self.angular_velocity,
             self.step,
+            self.mover,
         ]
     }
 }
@@ -90,6 +97,55 @@ pub struct RewardInput {
     pub v: Real,
     /// Angular velocity `omega` commanded this step, rad/s.
     pub omega: Real,
+    /// [`mover_risk`] after the step (0 when the mover-approach term is off).
+    pub mover_risk: Real,
+}
+
+/// A mover as the mover-approach term sees it: centre, velocity, radius.
+#[derive(Debug, Clone, Copy)]
+pub struct MovingDisk {
+    /// Centre, m.
+    pub center: Point2<Real>,
+    /// Velocity, m/s.
+    pub velocity: Vector2<Real>,
+    /// Radius, m.
+    pub radius: Real,
+}
+
+/// Risk in [0, 1] that the robot (at `robot`, moving at `robot_velocity`) and one of `movers`
+/// pass each other closely within `horizon` s, all at constant velocity: for each mover the
+/// time `t` in `[0, horizon]` of closest approach and the clearance `gap` there (centre distance
+/// minus the mover's radius minus `collision_distance`); its risk is
+/// `(1 - gap / margin)^+ * (1 - t / horizon)`, near and soon counting most. The maximum over
+/// movers; 0 without movers.
+pub fn mover_risk(
+    robot: Point2<Real>,
+    robot_velocity: Vector2<Real>,
+    movers: impl IntoIterator<Item = MovingDisk>,
+    collision_distance: Real,
+    horizon: Real,
+    margin: Real,
+) -> Real {
+    debug_assert!(
+        horizon > 0.0 && margin > 0.0,
+        "horizon and margin are positive"
+    );
+    let mut worst: Real = 0.0;
+    for m in movers {
+        let p = m.center - robot;
+        let u = m.velocity - robot_velocity;
+        let uu = u.norm_squared();
+        let t = if uu > 1e-12 {
+            (-p.dot(&u) / uu).clamp(0.0, horizon)
+        } else {
+            0.0
+        };
+        let gap = (p + u * t).norm() - m.radius - collision_distance;
+        let near = (1.0 - gap.max(0.0) / margin).max(0.0);
+        worst = worst.max(near * (1.0 - t / horizon));
+    }
+    debug_assert!((0.0..=1.0).contains(&worst), "risk {worst} outside [0, 1]");
+    worst
 }
 
 /// Evaluates equations 7-13.
@@ -120,13 +176,15 @@ pub fn reward(cfg: &RewardConfig, x: &RewardInput) -> RewardTerms {
     };
     let angular_velocity = -cfg.omega_coef * x.omega * x.omega;
     let step = cfg.step;
+    let mover = -cfg.mover_coef * x.mover_risk;
     let total = termination
         + heading
         + goal_distance
         + obstacle_distance
         + linear_velocity
         + angular_velocity
-        + step;
+        + step
+        + mover;
     RewardTerms {
         termination,
         heading,
@@ -135,6 +193,7 @@ pub fn reward(cfg: &RewardConfig, x: &RewardInput) -> RewardTerms {
         linear_velocity,
         angular_velocity,
         step,
+        mover,
         total,
     }
 }

@@ -1,7 +1,8 @@
 //! Each reward term against numbers computed by hand from equations 7-13.
 
-use acrnav_sim::reward::{RewardInput, reward};
+use acrnav_sim::reward::{MovingDisk, RewardInput, mover_risk, reward};
 use acrnav_sim::{Outcome, RewardConfig, RewardTerms};
+use nalgebra::{Point2, Vector2};
 
 use crate::common::{assert_close, builtin, clearance, default_config, env, step};
 
@@ -16,6 +17,7 @@ fn terms(outcome: Outcome, alpha: f32, dg: f32, dt: f32, v: f32, omega: f32) -> 
             obstacle_distance: dt,
             v,
             omega,
+            mover_risk: 0.0,
         },
     )
 }
@@ -29,6 +31,10 @@ fn check(t: &RewardTerms, expected: [f64; 7], case: &str) {
     for ((name, g), e) in names.iter().zip(t.parts()).zip(expected) {
         assert_close(g, e, 1e-4, format!("{case}: {name}"));
     }
+    assert_eq!(
+        t.mover, 0.0,
+        "{case}: the mover-approach term is off by default"
+    );
     let sum: f64 = expected.iter().sum();
     assert_close(
         t.total,
@@ -183,6 +189,7 @@ fn progress_term_pays_for_approaching_and_nothing_for_waiting() {
                 obstacle_distance: 2.0,
                 v: 0.3,
                 omega: 0.0,
+                mover_risk: 0.0,
             },
         )
         .goal_distance
@@ -190,4 +197,147 @@ fn progress_term_pays_for_approaching_and_nothing_for_waiting() {
     assert_close(at(0.03), 3.0, 1e-4, "0.03 m closer");
     assert_close(at(0.0), 0.0, 1e-6, "waiting");
     assert_close(at(-0.02), -2.0, 1e-4, "0.02 m away");
+}
+
+fn disk(x: f32, y: f32, vx: f32, vy: f32) -> MovingDisk {
+    MovingDisk {
+        center: Point2::new(x, y),
+        velocity: Vector2::new(vx, vy),
+        radius: 0.15,
+    }
+}
+
+/// `mover_risk` with the defaults' horizon 2 s, margin 0.3 m and collision distance 0.13 m, the
+/// robot at the origin driving +x at `v`.
+fn risk(v: f32, movers: &[MovingDisk]) -> f32 {
+    mover_risk(
+        Point2::origin(),
+        Vector2::new(v, 0.0),
+        movers.iter().copied(),
+        0.13,
+        2.0,
+        0.3,
+    )
+}
+
+#[test]
+fn mover_risk_by_hand() {
+    // Head-on at 1.2 m, closing at 0.3 + 0.4 m/s: they meet at t = 1.2 / 0.7 = 1.714 s (gap 0,
+    // near = 1), so risk = 1 - 1.714 / 2.
+    assert_close(
+        risk(0.3, &[disk(1.2, 0.0, -0.4, 0.0)]),
+        1.0 - (1.2 / 0.7) / 2.0,
+        1e-5,
+        "head-on",
+    );
+    // Head-on at 2 m: closest approach is after the horizon; at t = 2 the centres are 0.6 m
+    // apart, a gap of 0.6 - 0.15 - 0.13 = 0.32 > margin 0.3: no risk.
+    assert_eq!(
+        risk(0.3, &[disk(2.0, 0.0, -0.4, 0.0)]),
+        0.0,
+        "head-on, beyond the horizon"
+    );
+    // A mover 1 m ahead and 0.5 m to the side, crossing the robot's line at 0.4 m/s, the robot
+    // waiting: closest at t = 0.5 / 0.4 = 1.25 s, 1 m away: gap 0.72 > margin, no risk.
+    assert_eq!(
+        risk(0.0, &[disk(1.0, 0.5, 0.0, -0.4)]),
+        0.0,
+        "waiting beside a crossing line"
+    );
+    // The same crossing with the robot driving 0.4 m/s into it: relative velocity (-0.4, -0.4),
+    // closest at t = (0.4 + 0.2) / 0.32 = 1.875 s, centre distance |(1, 0.5) - 1.875 (0.4, 0.4)|
+    // = |(0.25, -0.25)| = 0.354, gap 0.074: near = 1 - 0.074 / 0.3, risk = near (1 - 1.875 / 2).
+    let gap = (0.125f32).sqrt() - 0.28;
+    assert_close(
+        risk(0.4, &[disk(1.0, 0.5, 0.0, -0.4)]),
+        (1.0 - gap / 0.3) * (1.0 - 1.875 / 2.0),
+        1e-5,
+        "driving into a crossing line",
+    );
+    // Already touching: risk 1; no movers: 0; the worst mover counts.
+    assert_close(
+        risk(0.0, &[disk(0.2, 0.0, 0.0, 0.0)]),
+        1.0,
+        1e-6,
+        "in contact",
+    );
+    assert_eq!(risk(0.3, &[]), 0.0, "no movers");
+    assert_close(
+        risk(0.3, &[disk(2.0, 0.0, -0.4, 0.0), disk(1.2, 0.0, -0.4, 0.0)]),
+        1.0 - (1.2 / 0.7) / 2.0,
+        1e-5,
+        "max over movers",
+    );
+}
+
+#[test]
+fn mover_term_charges_coef_times_risk_and_is_off_by_default() {
+    let input = RewardInput {
+        outcome: Outcome::Running,
+        heading_angle: 0.0,
+        goal_distance: 2.0,
+        progress: 0.0,
+        obstacle_distance: 1.0,
+        v: 0.3,
+        omega: 0.0,
+        mover_risk: 0.25,
+    };
+    let off = reward(&RewardConfig::default(), &input);
+    assert_eq!(off.mover, 0.0);
+    let on = reward(
+        &RewardConfig {
+            mover_coef: 10.0,
+            ..RewardConfig::default()
+        },
+        &input,
+    );
+    assert_close(on.mover, -2.5, 1e-6, "R_mov = -10 * 0.25");
+    assert_close(
+        on.total,
+        off.total - 2.5,
+        1e-4,
+        "R_mov is part of the total",
+    );
+    assert_eq!(RewardTerms::NAMES.len(), on.parts().len());
+}
+
+#[test]
+fn mover_term_in_the_env_charges_approaches_and_changes_nothing_else() {
+    let world = builtin("env3");
+    let off_cfg = default_config();
+    let mut on = (*off_cfg).clone();
+    on.reward.mover_coef = 10.0;
+    let on_cfg = std::sync::Arc::new(on);
+    let (mut a, mut b) = (env(&world, &off_cfg, 7), env(&world, &on_cfg, 7));
+    let mut charged = 0;
+    for k in 0..600 {
+        // Drive forward, weaving, through the movers; both envs see the same commands.
+        let omega = if (k / 15) % 2 == 0 { 0.6 } else { -0.6 };
+        let (sa, sb) = (step(&mut a, 0.3, omega), step(&mut b, 0.3, omega));
+        assert_eq!(
+            sa.info.pose, sb.info.pose,
+            "step {k}: the term changes no dynamics"
+        );
+        assert_eq!(sa.info.reward.mover, 0.0, "step {k}: off by default");
+        let m = sb.info.reward.mover;
+        assert!(
+            (-10.0..=0.0).contains(&m),
+            "step {k}: R_mov {m} outside [-coef, 0]"
+        );
+        assert_close(
+            sb.reward - m,
+            sa.reward,
+            1e-3,
+            format!("step {k}: the rest of R"),
+        );
+        charged += usize::from(m < 0.0);
+        if sa.terminated || sa.truncated {
+            a.reset().expect("reset");
+            b.reset().expect("reset");
+        }
+    }
+    assert!(
+        charged > 0,
+        "600 steps among Env3's movers never charged an approach"
+    );
 }

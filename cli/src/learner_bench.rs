@@ -1,0 +1,558 @@
+//! `acrnav bench-learner`: learner updates per second, ours and PyTorch's, side by side in one run.
+//!
+//! One update = uniform sample of a batch from a 100,000-transition replay of random transitions
+//! + one critic step; every `policy_delay`-th update also the actor step (with the ACR terms for
+//! ACR-TD3) and the soft target updates. Shapes and hyperparameters come from a training config
+//! (`--config`, else the defaults), and the PyTorch side (`bench/python/td3_update_bench.py`, a
+//! child process) is handed the same values, so both compute the same update: twin critics, the
+//! same ACR terms in the same form (predictive eq. 5 included), Adam with PyTorch's defaults.
+//!
+//! With `--python`, each round measures per algorithm our update in this process and then PyTorch
+//! in every `--python-modes` mode, one after the other; medians and ranges over the rounds are
+//! reported, with the load average before each measurement, thread counts and library versions.
+//!
+//! Layout: [`LearnerBenchArgs`] (flags), [`run_learner`] (rounds, report), `measure_rust`,
+//! `measure_python` (one measurement each), `report` (Markdown).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use acrnav_learner::config::ObstacleForm;
+use acrnav_learner::train::TrainConfig;
+use acrnav_learner::{Agent, Algo, TensorBatch};
+use acrnav_sim::ACT_DIM;
+use anyhow::{Context, Result, bail, ensure};
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+
+use crate::bench::cpu_model;
+
+/// Transitions in the benchmark's replay (both sides).
+const REPLAY_SIZE: usize = 100_000;
+/// Untimed updates before each measurement (both sides).
+const WARMUP_UPDATES: usize = 50;
+
+/// A mode of the PyTorch side (`--mode` of the script).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PyMode {
+    /// fp32 eager, CleanRL-style: what most users run.
+    Eager,
+    /// Forward passes under `torch.autocast("cpu", bfloat16)`, fp32 weights and Adam state.
+    Bf16,
+    /// `torch.compile` of the actor and the critics (inductor, C++ codegen).
+    Compile,
+}
+
+impl PyMode {
+    fn name(self) -> &'static str {
+        match self {
+            PyMode::Eager => "eager",
+            PyMode::Bf16 => "bf16",
+            PyMode::Compile => "compile",
+        }
+    }
+}
+
+/// Arguments of `acrnav bench-learner`.
+#[derive(Debug, clap::Args)]
+pub struct LearnerBenchArgs {
+    /// Algorithms to measure (TD3-family; the PyTorch side has no SAC).
+    #[arg(long, value_delimiter = ',', default_value = "acr-td3,td3")]
+    pub algos: Vec<Algo>,
+    /// Training config whose [agent] and [env] set shapes and hyperparameters (default: defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seconds per measurement (after 50 warm-up updates).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Rounds; each measures every implementation once, one after the other.
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
+    /// libtorch intra-op threads, both sides (training runs use 1).
+    #[arg(long, default_value_t = 1)]
+    pub threads: i32,
+    /// Also measure PyTorch (bench/python/td3_update_bench.py as a child process) in each round.
+    #[arg(long)]
+    pub python: bool,
+    /// PyTorch modes to measure.
+    #[arg(long, value_delimiter = ',', default_value = "eager,bf16,compile")]
+    pub python_modes: Vec<PyMode>,
+    /// Python interpreter.
+    #[arg(long, default_value = "python3")]
+    pub python_exe: String,
+    /// The PyTorch side's script.
+    #[arg(long, default_value = "bench/python/td3_update_bench.py")]
+    pub python_script: PathBuf,
+    /// PYTHONPATH for the child: the torch wheel and its dependencies as bench/python/setup.sh
+    /// lays them out.
+    #[arg(
+        long,
+        default_value = ".deps/torch-2.13.0:.deps/pydeps:.deps/torch-cuda-libs"
+    )]
+    pub python_path: String,
+    /// Markdown report path; the raw measurements go beside it as .json.
+    #[arg(long, default_value = "results/learner-bench.md")]
+    pub out: PathBuf,
+}
+
+/// One measurement.
+#[derive(Debug, Clone, Serialize)]
+struct Measurement {
+    round: usize,
+    implementation: String,
+    algo: &'static str,
+    updates_per_s: f64,
+    updates: u64,
+    threads: i64,
+    loadavg_before: Option<[f64; 3]>,
+}
+
+fn loadavg() -> Option<[f64; 3]> {
+    let s = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = s.split_whitespace().map(|x| x.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
+}
+
+/// The libtorch version this binary was built against (`build-version` of scripts/setup.sh's
+/// LIBTORCH layout), if known.
+fn libtorch_version() -> String {
+    option_env!("LIBTORCH")
+        .and_then(|dir| std::fs::read_to_string(Path::new(dir).join("build-version")).ok())
+        .map_or_else(|| "unknown".to_owned(), |s| s.trim().to_owned())
+}
+
+/// Our update: `seconds` of updates on random transitions; updates per second.
+fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<(f64, u64)> {
+    let layout = cfg.layout();
+    let mut agent = Agent::new(cfg.algo, cfg.agent.clone(), layout, 0)?;
+    let d = layout.obs_dim();
+    let a = ACT_DIM;
+    let mut replay = acrnav_replay::ReplayBuffer::new(REPLAY_SIZE, d, a)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let n = REPLAY_SIZE;
+    let obs: Vec<f32> = (0..n * d).map(|_| rng.random_range(0.0..1.0)).collect();
+    let next: Vec<f32> = (0..n * d).map(|_| rng.random_range(0.0..1.0)).collect();
+    let acts: Vec<f32> = (0..n * a).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let rews: Vec<f32> = (0..n).map(|_| rng.random_range(-20.0..5.0)).collect();
+    let term: Vec<bool> = (0..n).map(|_| rng.random_bool(0.01)).collect();
+    let trunc = vec![false; n];
+    replay.push_batch(acrnav_replay::TransitionsRef {
+        obs: &obs,
+        actions: &acts,
+        rewards: &rews,
+        next_obs: &next,
+        terminated: &term,
+        truncated: &trunc,
+    })?;
+    let mut batch = acrnav_replay::Batch::new(cfg.agent.batch_size, d, a);
+    let mut one = |agent: &mut Agent| -> Result<()> {
+        replay.sample_into(&mut batch, &mut rng)?;
+        let tb = TensorBatch::from_slices(
+            &batch.obs,
+            &batch.actions,
+            &batch.rewards,
+            &batch.next_obs,
+            &batch.terminated,
+            d,
+        )?;
+        agent.update(&tb);
+        Ok(())
+    };
+    for _ in 0..WARMUP_UPDATES {
+        one(&mut agent)?;
+    }
+    let start = Instant::now();
+    let mut count = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        for _ in 0..10 {
+            one(&mut agent)?;
+        }
+        count += 10;
+    }
+    Ok((count as f64 / start.elapsed().as_secs_f64(), count))
+}
+
+/// The PyTorch script's arguments for the same update as ours under `cfg`.
+fn python_args(cfg: &TrainConfig, args: &LearnerBenchArgs, mode: PyMode) -> Result<Vec<String>> {
+    let ag = &cfg.agent;
+    let [h1, h2] = ag.hidden[..] else {
+        bail!(
+            "the PyTorch side has two hidden layers; agent.hidden is {:?}",
+            ag.hidden
+        );
+    };
+    ensure!(
+        h1 == h2,
+        "the PyTorch side has two hidden layers of one width; agent.hidden is {:?}",
+        ag.hidden
+    );
+    ensure!(
+        cfg.algo != Algo::Sac,
+        "the PyTorch side measures TD3 and ACR-TD3, not {}",
+        cfg.algo.display()
+    );
+    let layout = cfg.layout();
+    let n = layout.sectors;
+    let c = &ag.acr;
+    let delay = if cfg.algo == Algo::Ddpg {
+        1
+    } else {
+        ag.policy_delay
+    };
+    let mut v: Vec<String> = vec![
+        args.python_script.display().to_string(),
+        "--mode".into(),
+        mode.name().into(),
+        "--seconds".into(),
+        args.seconds.to_string(),
+        "--critic-seconds".into(),
+        "0".into(),
+        "--warmup".into(),
+        WARMUP_UPDATES.to_string(),
+        "--threads".into(),
+        args.threads.max(1).to_string(),
+        "--obs-dim".into(),
+        layout.obs_dim().to_string(),
+        "--act-dim".into(),
+        ACT_DIM.to_string(),
+        "--hidden".into(),
+        h1.to_string(),
+        "--buffer-size".into(),
+        REPLAY_SIZE.to_string(),
+        "--batch-size".into(),
+        ag.batch_size.to_string(),
+        "--actor-lr".into(),
+        ag.actor_lr.to_string(),
+        "--critic-lr".into(),
+        ag.critic_lr.to_string(),
+        "--gamma".into(),
+        ag.gamma.to_string(),
+        "--reward-scale".into(),
+        ag.reward_scale.to_string(),
+        "--tau".into(),
+        ag.tau.to_string(),
+        "--policy-noise".into(),
+        if cfg.algo == Algo::Ddpg {
+            0.0
+        } else {
+            ag.target_noise
+        }
+        .to_string(),
+        "--noise-clip".into(),
+        ag.target_noise_clip.to_string(),
+        "--policy-delay".into(),
+        delay.to_string(),
+        "--lidar-beams".into(),
+        n.to_string(),
+        "--lidar-range".into(),
+        layout.range_max.to_string(),
+        "--v-max".into(),
+        layout.v_max.to_string(),
+        "--w-max".into(),
+        layout.omega_max.to_string(),
+        "--prev-v-index".into(),
+        (n + 2).to_string(),
+        "--prev-w-index".into(),
+        (n + 3).to_string(),
+        "--dt".into(),
+        layout.dt.to_string(),
+    ];
+    if cfg.algo == Algo::AcrTd3 {
+        v.extend([
+            "--acr".into(),
+            "--acr-smooth-coef".into(),
+            c.smooth_coef.to_string(),
+            "--acr-obstacle-coef".into(),
+            c.obstacle_coef.to_string(),
+            "--acr-boundary-coef".into(),
+            c.boundary_coef.to_string(),
+            "--acr-form".into(),
+            match c.obstacle_form {
+                ObstacleForm::Literal => "literal",
+                ObstacleForm::Predictive => "predictive",
+            }
+            .into(),
+            "--safe-dist".into(),
+            c.obstacle_threshold.to_string(),
+            "--obstacle-gain".into(),
+            c.obstacle_near_coef.to_string(),
+            "--obstacle-decay".into(),
+            c.obstacle_far_decay.to_string(),
+            "--v-boundary".into(),
+            c.boundary_speed.to_string(),
+        ]);
+    }
+    Ok(v)
+}
+
+/// What the PyTorch side reported of one measurement.
+struct PyResult {
+    updates_per_s: f64,
+    updates: u64,
+    threads: i64,
+    environment: serde_json::Value,
+}
+
+fn measure_python(cfg: &TrainConfig, args: &LearnerBenchArgs, mode: PyMode) -> Result<PyResult> {
+    let json = std::env::temp_dir().join(format!(
+        "acrnav-bench-learner-{}-{}.json",
+        std::process::id(),
+        mode.name()
+    ));
+    let mut argv = python_args(cfg, args, mode)?;
+    argv.extend(["--json".into(), json.display().to_string()]);
+    let out = Command::new(&args.python_exe)
+        .args(&argv)
+        .env("PYTHONPATH", &args.python_path)
+        .env("OMP_NUM_THREADS", args.threads.max(1).to_string())
+        .output()
+        .with_context(|| format!("starting {} {}", args.python_exe, argv[0]))?;
+    if !out.status.success() {
+        bail!(
+            "the PyTorch side ({} {}, mode {}) failed with {}: {}\n(set it up with `bash scripts/setup.sh && bash bench/python/setup.sh`)",
+            args.python_exe,
+            argv[0],
+            mode.name(),
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let text =
+        std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
+    let _ = std::fs::remove_file(&json);
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", json.display()))?;
+    let num = |p: &str| v.pointer(p).and_then(serde_json::Value::as_f64);
+    Ok(PyResult {
+        updates_per_s: num("/updates_per_s").context("no updates_per_s in the PyTorch result")?,
+        updates: num("/full/updates").unwrap_or(f64::NAN) as u64,
+        threads: num("/environment/threads").unwrap_or(f64::NAN) as i64,
+        environment: v.pointer("/environment").cloned().unwrap_or_default(),
+    })
+}
+
+fn median(xs: &mut [f64]) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    debug_assert!(n > 0, "median of nothing");
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    }
+}
+
+const RUST: &str = "Rust + tch (acrnav)";
+
+fn py_name(mode: PyMode) -> String {
+    format!("PyTorch Python, {}", mode.name())
+}
+
+/// Runs the rounds and writes the report.
+pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
+    ensure!(args.rounds >= 1, "--rounds must be at least 1");
+    ensure!(
+        args.seconds > 0.0 && args.seconds.is_finite(),
+        "--seconds must be positive"
+    );
+    if args.threads > 0 {
+        tch::set_num_threads(args.threads);
+    }
+    let base = match &args.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            TrainConfig::from_toml_str(&text, &p.display().to_string())?
+        }
+        None => TrainConfig::new(Algo::AcrTd3),
+    };
+    let configs: Vec<TrainConfig> = args
+        .algos
+        .iter()
+        .map(|&algo| TrainConfig {
+            algo,
+            ..base.clone()
+        })
+        .collect();
+    if args.python {
+        for c in &configs {
+            python_args(c, args, PyMode::Eager)?;
+        }
+    }
+    let mut all = Vec::new();
+    let mut py_env = serde_json::Value::Null;
+    for round in 1..=args.rounds {
+        for cfg in &configs {
+            let algo = cfg.algo.display();
+            let load = loadavg();
+            let (rate, updates) = measure_rust(cfg, args.seconds)?;
+            println!("round {round} {RUST} {algo}: {rate:.1} updates/s");
+            all.push(Measurement {
+                round,
+                implementation: RUST.into(),
+                algo,
+                updates_per_s: rate,
+                updates,
+                threads: i64::from(tch::get_num_threads()),
+                loadavg_before: load,
+            });
+            if !args.python {
+                continue;
+            }
+            for &mode in &args.python_modes {
+                let load = loadavg();
+                let r = measure_python(cfg, args, mode)?;
+                println!(
+                    "round {round} {} {algo}: {:.1} updates/s",
+                    py_name(mode),
+                    r.updates_per_s
+                );
+                py_env = r.environment;
+                all.push(Measurement {
+                    round,
+                    implementation: py_name(mode),
+                    algo,
+                    updates_per_s: r.updates_per_s,
+                    updates: r.updates,
+                    threads: r.threads,
+                    loadavg_before: load,
+                });
+            }
+        }
+    }
+    let md = report(args, &base, &all, &py_env)?;
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(&args.out, &md).with_context(|| format!("writing {}", args.out.display()))?;
+    let json_path = args.out.with_extension("json");
+    let json = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>(),
+        "cpu": cpu_model(),
+        "libtorch": libtorch_version(),
+        "python_environment": py_env,
+        "measurements": all,
+    });
+    std::fs::write(&json_path, serde_json::to_string_pretty(&json)? + "\n")
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    println!("wrote {} and {}", args.out.display(), json_path.display());
+    Ok(())
+}
+
+fn report(
+    args: &LearnerBenchArgs,
+    cfg: &TrainConfig,
+    all: &[Measurement],
+    py_env: &serde_json::Value,
+) -> Result<String> {
+    let mut md = String::new();
+    let layout = cfg.layout();
+    writeln!(md, "# Learner benchmark\n")?;
+    writeln!(
+        md,
+        "Command: `{}`\n",
+        std::env::args().collect::<Vec<_>>().join(" ")
+    )?;
+    writeln!(
+        md,
+        "Machine: {}, {} CPUs. Rust: libtorch {} (tch), {} intra-op thread(s), release build. PyTorch: torch {} (Python {}), {} thread(s). Load average before each measurement in the .json beside this file.\n",
+        cpu_model(),
+        std::thread::available_parallelism().map_or(0, usize::from),
+        libtorch_version(),
+        tch::get_num_threads(),
+        py_env
+            .get("torch_version")
+            .and_then(|v| v.as_str())
+            .unwrap_or("-"),
+        py_env.get("python").and_then(|v| v.as_str()).unwrap_or("-"),
+        py_env
+            .get("threads")
+            .map_or("-".to_owned(), ToString::to_string),
+    )?;
+    writeln!(
+        md,
+        "Update: batch {} from a {}-transition replay of random transitions, one critic step (twin critics), every {}th update the actor step (ACR-TD3: eq. 3-6 with eq. 5 {}) and soft target updates; network {}-{:?}-2, Adam (PyTorch defaults). Shapes from {}. {} rounds of {} s per implementation and algorithm, one after the other in each round.\n",
+        cfg.agent.batch_size,
+        REPLAY_SIZE,
+        cfg.agent.policy_delay,
+        match cfg.agent.acr.obstacle_form {
+            ObstacleForm::Literal => "literal",
+            ObstacleForm::Predictive => "predictive",
+        },
+        layout.obs_dim(),
+        cfg.agent.hidden,
+        args.config
+            .as_ref()
+            .map_or("the defaults".to_owned(), |p| format!("`{}`", p.display())),
+        args.rounds,
+        args.seconds,
+    )?;
+    writeln!(
+        md,
+        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|")?;
+    let mut keys: Vec<(String, &str)> = Vec::new();
+    for m in all {
+        if !keys
+            .iter()
+            .any(|(i, a)| *i == m.implementation && *a == m.algo)
+        {
+            keys.push((m.implementation.clone(), m.algo));
+        }
+    }
+    let rates = |imp: &str, algo: &str| -> Vec<(usize, f64)> {
+        all.iter()
+            .filter(|m| m.implementation == imp && m.algo == algo)
+            .map(|m| (m.round, m.updates_per_s))
+            .collect()
+    };
+    for (imp, algo) in &keys {
+        let mut r: Vec<f64> = rates(imp, algo).iter().map(|x| x.1).collect();
+        let med = median(&mut r);
+        writeln!(
+            md,
+            "| {imp} | {algo} | {med:.1} | {:.1}-{:.1} | {:.2} |",
+            r[0],
+            r[r.len() - 1],
+            1000.0 / med
+        )?;
+    }
+    if keys.iter().any(|(i, _)| i != RUST) {
+        writeln!(
+            md,
+            "\nRatio Rust / PyTorch: ratio of the medians, and the range of the per-round ratios (each round's two measurements were made one after the other).\n"
+        )?;
+        writeln!(
+            md,
+            "| algorithm | against | ratio (medians) | per-round range |"
+        )?;
+        writeln!(md, "|---|---|---|---|")?;
+        for (imp, algo) in keys.iter().filter(|(i, _)| i != RUST) {
+            let ours = rates(RUST, algo);
+            let theirs = rates(imp, algo);
+            let mut o: Vec<f64> = ours.iter().map(|x| x.1).collect();
+            let mut t: Vec<f64> = theirs.iter().map(|x| x.1).collect();
+            let mut per_round: Vec<f64> = theirs
+                .iter()
+                .filter_map(|(round, rt)| {
+                    ours.iter()
+                        .find(|(r2, _)| r2 == round)
+                        .map(|(_, ro)| ro / rt)
+                })
+                .collect();
+            per_round.sort_by(f64::total_cmp);
+            writeln!(
+                md,
+                "| {algo} | {imp} | **{:.2}x** | {:.2}-{:.2}x |",
+                median(&mut o) / median(&mut t),
+                per_round[0],
+                per_round[per_round.len() - 1]
+            )?;
+        }
+    }
+    Ok(md)
+}
