@@ -1,8 +1,8 @@
 //! `acrnav bench-learner`: learner updates per second, ours and PyTorch's, side by side in one run.
 //!
-//! One update = uniform sample of a batch from a 100,000-transition replay of random transitions
-//! + one critic step; every `policy_delay`-th update also the actor step (with the ACR terms for
-//! ACR-TD3) and the soft target updates. Shapes and hyperparameters come from a training config
+//! One update is a uniform sample of a batch from a 100,000-transition replay of random
+//! transitions and one critic step; every `policy_delay`-th update also the actor step (with the
+//! ACR terms for ACR-TD3) and the soft target updates. Shapes and hyperparameters come from a training config
 //! (`--config`, else the defaults), and the PyTorch side (`bench/python/td3_update_bench.py`, a
 //! child process) is handed the same values, so both compute the same update: twin critics, the
 //! same ACR terms in the same form (predictive eq. 5 included), Adam with PyTorch's defaults.
@@ -173,6 +173,29 @@ fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<(f64, u64)> {
         count += 10;
     }
     Ok((count as f64 / start.elapsed().as_secs_f64(), count))
+}
+
+/// The ceiling the update's matrix products could reach here: `seconds` of libtorch matrix
+/// products of the update's largest shape (batch x hidden times hidden x hidden), GFLOP/s.
+fn measure_matmul(cfg: &TrainConfig, seconds: f64) -> f64 {
+    let b = cfg.agent.batch_size as i64;
+    let h = cfg.agent.hidden.iter().copied().max().unwrap_or(256);
+    let x = tch::Tensor::randn([b, h], (tch::Kind::Float, tch::Device::Cpu));
+    let w = tch::Tensor::randn([h, h], (tch::Kind::Float, tch::Device::Cpu));
+    let mut out = x.mm(&w);
+    for _ in 0..20 {
+        out = x.mm(&w);
+    }
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        for _ in 0..50 {
+            out = x.mm(&w);
+        }
+        n += 50;
+    }
+    debug_assert!(out.size() == [b, h]);
+    2.0 * (b * h * h) as f64 * n as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
 /// The PyTorch script's arguments for the same update as ours under `cfg`.
@@ -423,7 +446,9 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
             }
         }
     }
-    let md = report(args, &base, &all, &py_env)?;
+    let matmul = measure_matmul(&base, args.seconds.min(5.0));
+    println!("libtorch matrix products of the largest shape: {matmul:.1} GFLOP/s");
+    let md = report(args, &base, &all, &py_env, matmul)?;
     if let Some(dir) = args.out.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -434,6 +459,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
         "cpu": cpu_model(),
         "libtorch": libtorch_version(),
         "python_environment": py_env,
+        "matmul_gflops": matmul,
         "measurements": all,
     });
     std::fs::write(&json_path, serde_json::to_string_pretty(&json)? + "\n")
@@ -442,11 +468,34 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Multiply-add work of one update's matrix products (2 FLOP per multiply-add), from the shapes:
+/// a forward pass of a network is `F = sum over layers of 2 B in out`; its backward pass costs
+/// about `2 F` (weights and inputs). Per update: target actor and both target critics forward
+/// (`F_a + 2 F_c`), both critics forward and backward (`6 F_c`); every `policy_delay` updates the
+/// actor forward and backward (`3 F_a`) and critic 1 forward and backward to its input (`2 F_c`).
+fn matmul_flops(cfg: &TrainConfig) -> f64 {
+    let b = cfg.agent.batch_size as f64;
+    let net = |input: usize, out: usize| {
+        let mut widths = vec![input as f64];
+        widths.extend(cfg.agent.hidden.iter().map(|&h| h as f64));
+        widths.push(out as f64);
+        widths
+            .windows(2)
+            .map(|w| 2.0 * b * w[0] * w[1])
+            .sum::<f64>()
+    };
+    let d = cfg.layout().obs_dim();
+    let (fa, fc) = (net(d, ACT_DIM), net(d + ACT_DIM, 1));
+    let delay = f64::from(cfg.agent.policy_delay.max(1));
+    fa + 8.0 * fc + (3.0 * fa + 2.0 * fc) / delay
+}
+
 fn report(
     args: &LearnerBenchArgs,
     cfg: &TrainConfig,
     all: &[Measurement],
     py_env: &serde_json::Value,
+    matmul_gflops: f64,
 ) -> Result<String> {
     let mut md = String::new();
     let layout = cfg.layout();
@@ -472,29 +521,37 @@ fn report(
             .get("threads")
             .map_or("-".to_owned(), ToString::to_string),
     )?;
+    let hidden = cfg
+        .agent
+        .hidden
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("-");
+    let form = match cfg.agent.acr.obstacle_form {
+        ObstacleForm::Literal => "literal",
+        ObstacleForm::Predictive => "predictive",
+    };
+    let source = args
+        .config
+        .as_ref()
+        .map_or("the defaults".to_owned(), |p| format!("`{}`", p.display()));
     writeln!(
         md,
-        "Update: batch {} from a {}-transition replay of random transitions, one critic step (twin critics), every {}th update the actor step (ACR-TD3: eq. 3-6 with eq. 5 {}) and soft target updates; network {}-{:?}-2, Adam (PyTorch defaults). Shapes from {}. {} rounds of {} s per implementation and algorithm, one after the other in each round.\n",
-        cfg.agent.batch_size,
-        REPLAY_SIZE,
-        cfg.agent.policy_delay,
-        match cfg.agent.acr.obstacle_form {
-            ObstacleForm::Literal => "literal",
-            ObstacleForm::Predictive => "predictive",
-        },
-        layout.obs_dim(),
-        cfg.agent.hidden,
-        args.config
-            .as_ref()
-            .map_or("the defaults".to_owned(), |p| format!("`{}`", p.display())),
-        args.rounds,
-        args.seconds,
+        "Update: batch {batch} from a {REPLAY_SIZE}-transition replay of random transitions, one critic step (twin critics), every {delay} updates the actor step (ACR-TD3: eq. 3-6 with eq. 5 {form}) and soft target updates; actor {d}-{hidden}-2, critics ({d}+2)-{hidden}-1, Adam (PyTorch defaults). Shapes from {source}. {rounds} rounds of {secs} s per implementation and algorithm, one after the other in each round. Matrix-multiply work per update, counted from the shapes: {mflop:.0} MFLOP (ACR-TD3 and TD3 alike).\n",
+        batch = cfg.agent.batch_size,
+        delay = cfg.agent.policy_delay,
+        d = layout.obs_dim(),
+        rounds = args.rounds,
+        secs = args.seconds,
+        mflop = matmul_flops(cfg) / 1e6,
     )?;
     writeln!(
         md,
-        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update |"
+        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | matmul GFLOP/s |"
     )?;
-    writeln!(md, "|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|")?;
+    let gflop = matmul_flops(cfg) / 1e9;
     let mut keys: Vec<(String, &str)> = Vec::new();
     for m in all {
         if !keys
@@ -515,12 +572,21 @@ fn report(
         let med = median(&mut r);
         writeln!(
             md,
-            "| {imp} | {algo} | {med:.1} | {:.1}-{:.1} | {:.2} |",
+            "| {imp} | {algo} | {med:.1} | {:.1}-{:.1} | {:.2} | {:.1} |",
             r[0],
             r[r.len() - 1],
-            1000.0 / med
+            1000.0 / med,
+            med * gflop
         )?;
     }
+    let b = cfg.agent.batch_size;
+    let h = cfg.agent.hidden.iter().copied().max().unwrap_or(256);
+    writeln!(
+        md,
+        "\nCeiling: libtorch multiplies a {b}x{h} by a {h}x{h} matrix (the update's largest product) at {matmul_gflops:.1} GFLOP/s with {} thread(s) here; an update's matrix products at that rate would take {:.2} ms. The rest of an update's time is its smaller products, element-wise work, the optimiser, sampling and dispatch.",
+        tch::get_num_threads(),
+        matmul_flops(cfg) / (matmul_gflops * 1e9) * 1e3,
+    )?;
     if keys.iter().any(|(i, _)| i != RUST) {
         writeln!(
             md,

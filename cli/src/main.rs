@@ -21,6 +21,7 @@ mod procs;
 mod render;
 mod run;
 mod status;
+mod supervise;
 mod train;
 
 use std::path::PathBuf;

@@ -1,7 +1,9 @@
 //! Child processes of `acrnav run` and `acrnav bench-load`: the workspace binaries next to
 //! `acrnav`, started with a log file, an OpenMP setting and a parent-death signal, waited for
-//! through their address files, and stopped with SIGTERM then SIGKILL.
+//! through their address files, restarted with the same arguments (their log appended to), and
+//! stopped with SIGTERM then SIGKILL.
 
+use std::io::Write as _;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -17,12 +19,31 @@ pub struct Proc {
     pub child: Child,
     /// Its log file.
     pub log: PathBuf,
+    /// The binary, its arguments and its libtorch threads, for [`respawn`].
+    pub bin: PathBuf,
+    /// Arguments (see [`Proc::set_arg`]).
+    pub args: Vec<String>,
+    threads: usize,
+    /// When it was (re)started.
+    pub started: Instant,
 }
 
 impl Proc {
     /// Its pid.
     pub fn pid(&self) -> i32 {
         self.child.id() as i32
+    }
+
+    /// Sets the value after `flag` for later restarts (e.g. `--listen` pinned to the port the
+    /// first start got, so clients reconnect to the same address). Returns whether `flag` was there.
+    pub fn set_arg(&mut self, flag: &str, value: &str) -> bool {
+        match self.args.iter().position(|a| a == flag) {
+            Some(i) if i + 1 < self.args.len() => {
+                self.args[i + 1] = value.to_owned();
+                true
+            }
+            _ => false,
+        }
     }
 }
 
@@ -45,6 +66,43 @@ pub fn spawn(bin: &Path, args: &[String], name: &str, dir: &Path, threads: usize
     let log = dir.join(format!("{name}.log"));
     let file =
         std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let child = start(bin, args, name, file, threads)?;
+    Ok(Proc {
+        name: name.to_owned(),
+        child,
+        log,
+        bin: bin.to_owned(),
+        args: args.to_vec(),
+        threads,
+        started: Instant::now(),
+    })
+}
+
+/// Starts `proc` again with its binary and arguments, its output appended to its log after a
+/// line that says so.
+pub fn respawn(proc: &mut Proc, why: &str) -> Result<()> {
+    let mut file = std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(&proc.log)
+        .with_context(|| format!("opening {}", proc.log.display()))?;
+    writeln!(
+        file,
+        "\n--- acrnav run: restarting {} ({why}) ---",
+        proc.name
+    )?;
+    proc.child = start(&proc.bin, &proc.args, &proc.name, file, proc.threads)?;
+    proc.started = Instant::now();
+    Ok(())
+}
+
+fn start(
+    bin: &Path,
+    args: &[String],
+    name: &str,
+    file: std::fs::File,
+    threads: usize,
+) -> Result<Child> {
     let mut cmd = Command::new(bin);
     cmd.args(args)
         .stdin(Stdio::null())
@@ -64,14 +122,8 @@ pub fn spawn(bin: &Path, args: &[String], name: &str, dir: &Path, threads: usize
             Ok(())
         });
     }
-    let child = cmd
-        .spawn()
-        .with_context(|| format!("starting {name} ({})", bin.display()))?;
-    Ok(Proc {
-        name: name.to_owned(),
-        child,
-        log,
-    })
+    cmd.spawn()
+        .with_context(|| format!("starting {name} ({})", bin.display()))
 }
 
 /// Waits for `proc` to write its address file; fails early if it dies.

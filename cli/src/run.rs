@@ -11,6 +11,12 @@
 //! Children get `PR_SET_PDEATHSIG` (SIGTERM), so none outlives a killed launcher; a restart with the
 //! same run directory resumes from the checkpoints and first removes the iceoryx2 resources of
 //! dead processes of the same run.
+//!
+//! Supervision: a child that dies is started again with the same arguments after a backoff
+//! (`supervise`), up to `distributed.max_restarts` times in a row; the replay-server and the
+//! learner keep the ports of their first start (so clients reconnect) and resume from their
+//! checkpoints, actors rejoin. Each restart shows in the progress line, in `restarts.jsonl`
+//! (which `acrnav status --run-dir` reads) and in the child's log; only a crash loop ends the run.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -18,7 +24,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::procs::{Proc, sibling, spawn, stop, wait_addr};
+use crate::procs::{Proc, respawn, sibling, spawn, stop, wait_addr};
+use crate::supervise::{Decision, Restarts};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
 use acrnav_proto::v1::monitor_client::MonitorClient;
@@ -87,6 +94,9 @@ fn value(s: &Option<Stats>, key: &str) -> f64 {
         .and_then(|s| s.counters.get(key).or_else(|| s.gauges.get(key)).copied())
         .unwrap_or(0.0)
 }
+
+/// The run directory's record of restarts, one JSON line each (read by `acrnav status`).
+pub const RESTARTS_FILE: &str = "restarts.jsonl";
 
 /// `acrnav run`.
 pub fn run(args: &RunArgs) -> Result<()> {
@@ -186,6 +196,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &mut procs[0],
             Duration::from_secs(60),
         )?;
+        let pinned = procs[0].set_arg("--listen", &replay);
+        debug_assert!(pinned, "the replay-server is started with --listen");
         let mut learner_args = vec![
             "--config".into(),
             cfg_arg.clone(),
@@ -217,6 +229,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &mut procs[1],
             Duration::from_secs(60),
         )?;
+        let pinned = procs[1].set_arg("--listen", &learner);
+        debug_assert!(pinned, "the learner is started with --listen");
         let worker = sibling("actor-worker")?;
         for i in 0..actors {
             let a = vec![
@@ -239,7 +253,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             ];
             procs.push(spawn(&worker, &a, &format!("actor-{i}"), &logs, threads)?);
         }
-        monitor(&cfg, out, &replay, &learner, &mut procs)
+        monitor(&cfg, out, &run, &replay, &learner, &mut procs)
     })();
     // Actors first (they flush their last batch), then the learner (final checkpoint and
     // policy), then the replay-server (final replay checkpoint).
@@ -295,6 +309,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
 fn monitor(
     cfg: &TrainConfig,
     out: &Path,
+    run: &str,
     replay: &str,
     learner: &str,
     procs: &mut [Proc],
@@ -324,24 +339,73 @@ fn monitor(
     let started = Instant::now();
     let mut last_log = Instant::now() - Duration::from_secs(10);
     let mut prev: Option<(Instant, f64, f64)> = None;
+    let d = &cfg.distributed;
+    let stable = Duration::from_secs_f64(d.restart_stable_s);
+    let mut restarts: Vec<Restarts> = procs
+        .iter()
+        .map(|_| Restarts::new(d.max_restarts, stable))
+        .collect();
+    let mut restart_log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out.join(RESTARTS_FILE))?;
+    let (mut steps, mut updates) = (0.0, 0.0);
     loop {
         if interrupted.load(Ordering::SeqCst) {
             bar.abandon_with_message("stopping (signal)");
             return Ok(());
         }
-        for p in procs.iter_mut() {
-            if let Some(status) = p.child.try_wait()? {
-                bar.abandon();
-                bail!(
-                    "{} exited unexpectedly ({status}); see logs/{}.log",
-                    p.name,
-                    p.name
-                );
-            }
+        for (p, r) in procs.iter_mut().zip(&mut restarts) {
+            let Some(status) = p.child.try_wait()? else {
+                continue;
+            };
+            let uptime = p.started.elapsed();
+            let (after, in_a_row) = match r.on_death(uptime) {
+                Decision::Restart { after, in_a_row } => (after, in_a_row),
+                Decision::GiveUp { in_a_row } => {
+                    bar.abandon();
+                    bail!(
+                        "{} exited unexpectedly ({status}) after {in_a_row} restarts in a row \
+                         (distributed.max_restarts = {}), a crash loop; see logs/{}.log",
+                        p.name,
+                        d.max_restarts,
+                        p.name
+                    );
+                }
+            };
+            let line = serde_json::json!({
+                "kind": "restart",
+                "component": p.name,
+                "status": status.to_string(),
+                "uptime_s": uptime.as_secs_f64(),
+                "in_a_row": in_a_row,
+                "restarts_total": r.total(),
+                "env_steps": steps,
+                "updates": updates,
+                "wall_s": started.elapsed().as_secs_f64(),
+            });
+            writeln!(restart_log, "{line}")?;
+            bar.println(format!(
+                "{} exited ({status}) after {:.1} s; restarting in {:.1} s (restart {in_a_row} in a row); see logs/{}.log",
+                p.name,
+                uptime.as_secs_f64(),
+                after.as_secs_f64(),
+                p.name
+            ));
+            std::thread::sleep(after);
+            // A dead process leaves its iceoryx2 node behind; its successor's ports need it gone.
+            let _ = acrnav_proto::shm::cleanup_stale(run);
+            respawn(p, &format!("exited: {status}"))?;
         }
         let (rs, ls) = rt.block_on(async { tokio::join!(stats(replay), stats(learner)) });
-        let steps = value(&rs, "inserted_total");
-        let updates = value(&ls, "updates_total");
+        // While a server restarts, its figures are unknown: keep the last ones.
+        if rs.is_some() {
+            steps = value(&rs, "inserted_total");
+        }
+        if ls.is_some() {
+            updates = value(&ls, "updates_total");
+        }
+        let total_restarts: u32 = restarts.iter().map(Restarts::total).sum();
         let now = Instant::now();
         let (sps, ups) = match prev {
             Some((t, s, u)) => {
@@ -357,15 +421,24 @@ fn monitor(
         let success = value(&rs, "success_rate_recent");
         bar.set_position(steps as u64);
         bar.set_message(format!(
-            "| ep {} | success {:.0}% | {:.0} steps/s | {:.0} upd/s | policy v{} lag {}",
+            "| ep {} | success {:.0}% | {:.0} steps/s | {:.0} upd/s | policy v{} lag {}{}",
             value(&rs, "episodes_total"),
             100.0 * success,
             sps,
             ups,
             value(&ls, "policy_version"),
-            lag
+            lag,
+            if total_restarts > 0 {
+                format!(" | restarts {total_restarts}")
+            } else {
+                String::new()
+            }
         ));
-        if last_log.elapsed() >= Duration::from_secs(2) {
+        let spent = steps as u64 >= budget;
+        let timed_out = cfg.train.max_minutes > 0.0
+            && started.elapsed().as_secs_f64() >= cfg.train.max_minutes * 60.0;
+        // Every 2 s, and once more at the end, so the last line holds the final figures.
+        if spent || timed_out || last_log.elapsed() >= Duration::from_secs(2) {
             last_log = Instant::now();
             let line = serde_json::json!({
                 "kind": "train",
@@ -385,17 +458,16 @@ fn monitor(
                 "acr_boundary": ls.as_ref().and_then(|s| s.gauges.get("loss_acr_boundary").copied()),
                 "alpha": ls.as_ref().and_then(|s| s.gauges.get("sac_alpha").copied()),
                 "buffer_size": value(&rs, "buffer_size"),
+                "restarts": total_restarts,
                 "wall_s": started.elapsed().as_secs_f64(),
             });
             writeln!(metrics, "{line}")?;
         }
-        if steps as u64 >= budget {
+        if spent {
             bar.finish_with_message("budget reached");
             return Ok(());
         }
-        if cfg.train.max_minutes > 0.0
-            && started.elapsed().as_secs_f64() >= cfg.train.max_minutes * 60.0
-        {
+        if timed_out {
             bar.finish_with_message("time budget reached");
             return Ok(());
         }

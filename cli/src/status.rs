@@ -2,7 +2,8 @@
 //! `acrnav.v1.Monitor/GetStats` (replay fill and rates, learner step and losses, actors and
 //! their policy lag, recent success rate). `acrnav certs`: a private CA and server certificate.
 //!
-//! Addresses come from flags or from the run directory of `acrnav run` (`<run>/addr/`).
+//! Addresses come from flags or from the run directory of `acrnav run` (`<run>/addr/`), which
+//! also gives the launcher's restarts of its children (`<run>/restarts.jsonl`).
 //! Unreachable components are shown as such; the view keeps refreshing.
 
 use std::fmt::Write as _;
@@ -126,7 +127,10 @@ pub fn run(args: &StatusArgs) -> Result<()> {
             }
             v
         });
-        let view = render(&snaps);
+        let mut view = render(&snaps);
+        if let Some(run) = &args.run_dir {
+            view.push_str(&restarts(run));
+        }
         if tty && !args.once {
             print!("\x1b[2J\x1b[H");
         }
@@ -142,6 +146,38 @@ pub fn run(args: &StatusArgs) -> Result<()> {
         }
         std::thread::sleep(Duration::from_secs_f64(args.interval_s.max(0.1)));
     }
+}
+
+/// The launcher's restarts in `run` (`restarts.jsonl` of `acrnav run`): how many, per component,
+/// and the latest; empty when there were none.
+fn restarts(run: &std::path::Path) -> String {
+    let Ok(text) = std::fs::read_to_string(run.join(crate::run::RESTARTS_FILE)) else {
+        return String::new();
+    };
+    let events: Vec<serde_json::Value> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let Some(last) = events.last() else {
+        return String::new();
+    };
+    let mut per: Vec<(String, usize)> = Vec::new();
+    for e in &events {
+        let c = e["component"].as_str().unwrap_or("?").to_owned();
+        match per.iter_mut().find(|(n, _)| *n == c) {
+            Some((_, k)) => *k += 1,
+            None => per.push((c, 1)),
+        }
+    }
+    let per: Vec<String> = per.iter().map(|(c, k)| format!("{c} {k}")).collect();
+    format!(
+        "restarts by acrnav run: {} ({}); latest: {} ({}) at {:.0} s\n",
+        events.len(),
+        per.join(", "),
+        last["component"].as_str().unwrap_or("?"),
+        last["status"].as_str().unwrap_or("?"),
+        last["wall_s"].as_f64().unwrap_or(f64::NAN)
+    )
 }
 
 fn g(s: &Stats, k: &str) -> Option<f64> {

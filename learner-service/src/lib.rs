@@ -91,9 +91,10 @@ pub struct LearnerArgs {
     /// Stop after this many updates in total (0 = until stopped).
     #[arg(long, default_value_t = 0)]
     pub max_updates: u64,
-    /// Checkpoint every this many seconds (0 = only at the end).
-    #[arg(long, default_value_t = 60.0)]
-    pub checkpoint_every_s: f64,
+    /// Checkpoint every this many seconds (0 = only at the end; default:
+    /// `distributed.learner_checkpoint_every_s` of the config).
+    #[arg(long)]
+    pub checkpoint_every_s: Option<f64>,
     /// Shared-memory limits: the number of actors the services are sized for (default: `distributed.actors`).
     #[arg(long)]
     pub max_actors: Option<usize>,
@@ -315,7 +316,11 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
         out: args.out.clone(),
         shm: (!args.no_shm).then(|| (args.run.clone(), limits)),
         max_updates: args.max_updates,
-        checkpoint_every: Duration::from_secs_f64(args.checkpoint_every_s.max(0.0)),
+        checkpoint_every: Duration::from_secs_f64(
+            args.checkpoint_every_s
+                .unwrap_or(cfg.distributed.learner_checkpoint_every_s)
+                .max(0.0),
+        ),
     };
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
     let trainer = std::thread::Builder::new()

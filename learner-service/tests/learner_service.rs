@@ -4,6 +4,7 @@ mod learner_service {
     mod faults;
     mod resume;
     mod security;
+    mod supervise;
     mod system;
     mod two_hosts;
 }

@@ -179,10 +179,21 @@ pub struct DistributedConfig {
     pub prefetch: u32,
     /// The replay-server checkpoints every this many seconds (0 = only on demand and at exit).
     pub replay_checkpoint_every_s: f64,
+    /// The learner checkpoints every this many seconds (0 = only at exit); a killed learner
+    /// loses the updates since its last one.
+    pub learner_checkpoint_every_s: f64,
     /// Environment steps an actor may run ahead of the update ratio before it waits for the
     /// learner (`train.updates_per_step` is enforced at the actors, with the learner's step as the
     /// clock: a stalled learner stalls collection instead of flooding the buffer with stale data).
     pub max_ahead_steps: u64,
+    /// `acrnav run` restarts a child that dies (an actor-worker; the learner and the
+    /// replay-server resume from their checkpoints) with backoff, up to this many times in a row;
+    /// one more death ends the run, naming the component and its log. 0 = the first death ends
+    /// the run.
+    pub max_restarts: u32,
+    /// A restarted child that stays up this many seconds counts as recovered: its count of
+    /// restarts in a row starts again from 0.
+    pub restart_stable_s: f64,
 }
 
 impl Default for DistributedConfig {
@@ -195,7 +206,10 @@ impl Default for DistributedConfig {
             publish_every: 50,
             prefetch: 4,
             replay_checkpoint_every_s: 300.0,
+            learner_checkpoint_every_s: 60.0,
             max_ahead_steps: 2_000,
+            max_restarts: 5,
+            restart_stable_s: 60.0,
         }
     }
 }
@@ -284,6 +298,12 @@ impl TrainConfig {
         }
         if !(d.replay_checkpoint_every_s.is_finite() && d.replay_checkpoint_every_s >= 0.0) {
             return bad("replay_checkpoint_every_s", "must be >= 0");
+        }
+        if !(d.learner_checkpoint_every_s.is_finite() && d.learner_checkpoint_every_s >= 0.0) {
+            return bad("learner_checkpoint_every_s", "must be >= 0");
+        }
+        if !(d.restart_stable_s.is_finite() && d.restart_stable_s >= 0.0) {
+            return bad("restart_stable_s", "must be >= 0");
         }
         Ok(())
     }
