@@ -198,6 +198,14 @@ fn measure_matmul(cfg: &TrainConfig, seconds: f64) -> f64 {
     2.0 * (b * h * h) as f64 * n as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
+/// Eq. 5's form as the script's `--acr-form` and the report name it.
+fn form_name(form: ObstacleForm) -> &'static str {
+    match form {
+        ObstacleForm::Literal => "literal",
+        ObstacleForm::Predictive => "predictive",
+    }
+}
+
 /// The PyTorch script's arguments for the same update as ours under `cfg`.
 fn python_args(cfg: &TrainConfig, args: &LearnerBenchArgs, mode: PyMode) -> Result<Vec<String>> {
     let ag = &cfg.agent;
@@ -225,88 +233,60 @@ fn python_args(cfg: &TrainConfig, args: &LearnerBenchArgs, mode: PyMode) -> Resu
     } else {
         ag.policy_delay
     };
-    let mut v: Vec<String> = vec![
-        args.python_script.display().to_string(),
-        "--mode".into(),
-        mode.name().into(),
-        "--seconds".into(),
-        args.seconds.to_string(),
-        "--critic-seconds".into(),
-        "0".into(),
-        "--warmup".into(),
-        WARMUP_UPDATES.to_string(),
-        "--threads".into(),
-        args.threads.max(1).to_string(),
-        "--obs-dim".into(),
-        layout.obs_dim().to_string(),
-        "--act-dim".into(),
-        ACT_DIM.to_string(),
-        "--hidden".into(),
-        h1.to_string(),
-        "--buffer-size".into(),
-        REPLAY_SIZE.to_string(),
-        "--batch-size".into(),
-        ag.batch_size.to_string(),
-        "--actor-lr".into(),
-        ag.actor_lr.to_string(),
-        "--critic-lr".into(),
-        ag.critic_lr.to_string(),
-        "--gamma".into(),
-        ag.gamma.to_string(),
-        "--reward-scale".into(),
-        ag.reward_scale.to_string(),
-        "--tau".into(),
-        ag.tau.to_string(),
-        "--policy-noise".into(),
-        if cfg.algo == Algo::Ddpg {
-            0.0
-        } else {
-            ag.target_noise
-        }
-        .to_string(),
-        "--noise-clip".into(),
-        ag.target_noise_clip.to_string(),
-        "--policy-delay".into(),
-        delay.to_string(),
-        "--lidar-beams".into(),
-        n.to_string(),
-        "--lidar-range".into(),
-        layout.range_max.to_string(),
-        "--v-max".into(),
-        layout.v_max.to_string(),
-        "--w-max".into(),
-        layout.omega_max.to_string(),
-        "--prev-v-index".into(),
-        (n + 2).to_string(),
-        "--prev-w-index".into(),
-        (n + 3).to_string(),
-        "--dt".into(),
-        layout.dt.to_string(),
+    // (flag, value) pairs of the script; one place per setting.
+    let mut flags: Vec<(&str, String)> = vec![
+        ("--mode", mode.name().into()),
+        ("--seconds", args.seconds.to_string()),
+        ("--critic-seconds", "0".to_owned()),
+        ("--warmup", WARMUP_UPDATES.to_string()),
+        ("--threads", args.threads.max(1).to_string()),
+        ("--obs-dim", layout.obs_dim().to_string()),
+        ("--act-dim", ACT_DIM.to_string()),
+        ("--hidden", h1.to_string()),
+        ("--buffer-size", REPLAY_SIZE.to_string()),
+        ("--batch-size", ag.batch_size.to_string()),
+        ("--actor-lr", ag.actor_lr.to_string()),
+        ("--critic-lr", ag.critic_lr.to_string()),
+        ("--gamma", ag.gamma.to_string()),
+        ("--reward-scale", ag.reward_scale.to_string()),
+        ("--tau", ag.tau.to_string()),
+        (
+            "--policy-noise",
+            if cfg.algo == Algo::Ddpg {
+                0.0
+            } else {
+                ag.target_noise
+            }
+            .to_string(),
+        ),
+        ("--noise-clip", ag.target_noise_clip.to_string()),
+        ("--policy-delay", delay.to_string()),
+        ("--lidar-beams", n.to_string()),
+        ("--lidar-range", layout.range_max.to_string()),
+        ("--v-max", layout.v_max.to_string()),
+        ("--w-max", layout.omega_max.to_string()),
+        ("--prev-v-index", (n + 2).to_string()),
+        ("--prev-w-index", (n + 3).to_string()),
+        ("--dt", layout.dt.to_string()),
     ];
     if cfg.algo == Algo::AcrTd3 {
-        v.extend([
-            "--acr".into(),
-            "--acr-smooth-coef".into(),
-            c.smooth_coef.to_string(),
-            "--acr-obstacle-coef".into(),
-            c.obstacle_coef.to_string(),
-            "--acr-boundary-coef".into(),
-            c.boundary_coef.to_string(),
-            "--acr-form".into(),
-            match c.obstacle_form {
-                ObstacleForm::Literal => "literal",
-                ObstacleForm::Predictive => "predictive",
-            }
-            .into(),
-            "--safe-dist".into(),
-            c.obstacle_threshold.to_string(),
-            "--obstacle-gain".into(),
-            c.obstacle_near_coef.to_string(),
-            "--obstacle-decay".into(),
-            c.obstacle_far_decay.to_string(),
-            "--v-boundary".into(),
-            c.boundary_speed.to_string(),
+        flags.extend([
+            ("--acr-smooth-coef", c.smooth_coef.to_string()),
+            ("--acr-obstacle-coef", c.obstacle_coef.to_string()),
+            ("--acr-boundary-coef", c.boundary_coef.to_string()),
+            ("--acr-form", form_name(c.obstacle_form).into()),
+            ("--safe-dist", c.obstacle_threshold.to_string()),
+            ("--obstacle-gain", c.obstacle_near_coef.to_string()),
+            ("--obstacle-decay", c.obstacle_far_decay.to_string()),
+            ("--v-boundary", c.boundary_speed.to_string()),
         ]);
+    }
+    let mut v = vec![args.python_script.display().to_string()];
+    if cfg.algo == Algo::AcrTd3 {
+        v.push("--acr".into());
+    }
+    for (flag, value) in flags {
+        v.extend([flag.to_owned(), value]);
     }
     Ok(v)
 }
@@ -528,10 +508,7 @@ fn report(
         .map(ToString::to_string)
         .collect::<Vec<_>>()
         .join("-");
-    let form = match cfg.agent.acr.obstacle_form {
-        ObstacleForm::Literal => "literal",
-        ObstacleForm::Predictive => "predictive",
-    };
+    let form = form_name(cfg.agent.acr.obstacle_form);
     let source = args
         .config
         .as_ref()
