@@ -8,8 +8,19 @@
 #
 # linux/amd64 only: the torch and nvidia-cuda-* wheels that scripts/setup.sh installs are x86_64.
 
+# Base images pinned by digest, so a rebuild gets the same bases as the last one (a tag moves
+# with every upstream rebuild; a digest does not). The pins: rust:1.95-bookworm and
+# debian:bookworm-slim as multi-arch index digests, taken from public Dockerfiles that pin the
+# same tags (2026-12-17); this machine has no registry access to confirm them. To check or renew:
+#   docker buildx imagetools inspect rust:1.95-bookworm --format '{{json .Manifest.Digest}}'
+#   docker buildx imagetools inspect debian:bookworm-slim --format '{{json .Manifest.Digest}}'
+# and override without editing: docker build --build-arg RUST_IMAGE=rust:1.95-bookworm@sha256:...
+# scripts/validate-deploy.sh fails on a FROM or *_IMAGE default without a digest.
+ARG RUST_IMAGE=rust:1.95-bookworm@sha256:6258907abe69656e41cd992e0b705cdcfabcbbe3db374f92ed2d47121282d4a1
+ARG RUNTIME_IMAGE=debian:bookworm-slim@sha256:abd67ffcfa541b485a3dff59865ab629aa048a6c613e639d36e7456b0b229241
+
 # --- builder -------------------------------------------------------------------------------------
-FROM rust:1.95-bookworm AS builder
+FROM ${RUST_IMAGE} AS builder
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 
 # protoc for the gRPC crates, pip for the torch wheel (scripts/setup.sh skips what is present).
@@ -51,7 +62,7 @@ RUN --mount=type=cache,target=/usr/local/cargo/registry \
     find /out -type f
 
 # --- runtime -------------------------------------------------------------------------------------
-FROM debian:bookworm-slim AS runtime
+FROM ${RUNTIME_IMAGE} AS runtime
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 
 # uid/gid 10001: the manifests run as this user (runAsNonRoot needs a numeric USER).

@@ -5,6 +5,7 @@
 #   ./scripts/nav-experiments.sh run NAME                      # one entry of RUNS (e.g. nav/sac-s0)
 #   ./scripts/nav-experiments.sh eval DIR LABEL                # evaluate the policy in DIR
 #   ./scripts/nav-experiments.sh tables                        # results/*.md from results/runs
+#   ./scripts/nav-experiments.sh reeval                        # re-evaluate every archived run
 #   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
 # (`all` is ~35 min per pair of runs on the 2-core machine; a finished run, one with run.json, is
 # not redone.)
@@ -75,6 +76,10 @@ RUNS=(
   "ablations/history4-s2 configs/ablations/nav-history4.toml acr-td3 2 ACR-TD3 history-4"
   "ablations/mover-s0 configs/ablations/nav-mover.toml acr-td3 0 ACR-TD3 mover-approach"
   "ablations/mover-s1 configs/ablations/nav-mover.toml acr-td3 1 ACR-TD3 mover-approach"
+  "ablations/mover-s2 configs/ablations/nav-mover.toml acr-td3 2 ACR-TD3 mover-approach"
+  "ablations/fast-movers-s0 configs/ablations/nav-fast-movers.toml acr-td3 0 ACR-TD3 fast-movers"
+  "ablations/fast-movers-s1 configs/ablations/nav-fast-movers.toml acr-td3 1 ACR-TD3 fast-movers"
+  "ablations/fast-movers-s2 configs/ablations/nav-fast-movers.toml acr-td3 2 ACR-TD3 fast-movers"
 )
 
 one() { # archive name, config, algo, seed, label...
@@ -121,6 +126,17 @@ case "${1:-}" in
     echo "no run named $2 in RUNS" >&2
     exit 2
     ;;
+  reeval)
+    # Re-evaluate every archived run of RUNS under its label with this binary (the fixed sets are
+    # deterministic, so the same numbers; what the evaluation newly records, e.g. how mover
+    # collisions came about, is added). Then `tables`.
+    for entry in "${RUNS[@]}"; do
+      read -r name _ _ _ label <<<"$entry"
+      [ -f "results/runs/$name/run.json" ] || continue
+      echo "re-evaluating results/runs/$name ($label)"
+      "$0" relabel "results/runs/$name" "$label" > /dev/null
+    done
+    ;;
   relabel)
     # Re-evaluate an archived run under a new label (same fixed sets, so the same numbers).
     evaluate "$2" "$3"
@@ -143,7 +159,7 @@ case "${1:-}" in
       --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
       $r/nav/*/eval/val $r/paper/*/eval/val
     "$bin" report --kind ablations --out results \
-      --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); TD3 = all three ACR terms off. See results/navigation.md." \
+      --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); TD3 = all three ACR terms off. See results/navigation.md." \
       $r/nav/*acr-td3*/eval/val $r/nav/td3-*/eval/val $r/ablations/*/eval/val
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \

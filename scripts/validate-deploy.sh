@@ -10,8 +10,12 @@
 #      mounts -> volumes, --replay/--learner addresses -> Services and pod DNS names), gRPC
 #      probes on each --health-listen port, resources, the non-root security context, the
 #      Prometheus annotations, distributed.actors in the ConfigMap = the actors deployed, no
-#      service-account token mounted, and NetworkPolicies that deny by default and admit only
-#      acrnav pods to each gRPC (--listen) port.
+#      service-account token mounted, NetworkPolicies that deny by default and admit only
+#      acrnav pods to each gRPC (--listen) port, and TLS done whole: no half-TLS deployment
+#      (every gRPC server or none, https:// exactly when TLS, a CA for every TLS client), a
+#      Secret per component for the private keys (no pod holds another's), client certificates
+#      for every client when a server requires them, and TLS in the default overlay
+#      (overlays/example) and mutual TLS in overlays/example-mtls.
 # Tools go to .deps/k8s-tools (git-ignored), installed once with pip and reused after that.
 # Prints one line per overlay and exits non-zero naming the overlay and the object on failure.
 set -euo pipefail
@@ -47,6 +51,19 @@ export PYTHONPATH="$tools${PYTHONPATH:+:$PYTHONPATH}"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 
+# The image's bases are pinned by digest: every FROM names a digest or an ARG whose default does.
+dockerfile_failed=0
+while read -r line; do
+  ref="$(awk '{for (i = 2; i <= NF; i++) if ($i !~ /^--/) { print $i; exit }}' <<<"$line")"
+  if [[ "$ref" =~ ^\$\{?([A-Za-z_]+)\}?$ ]]; then
+    ref="$(sed -n "s/^ARG ${BASH_REMATCH[1]}=//p" deploy/Dockerfile | head -1)"
+  fi
+  if [[ "$ref" != *@sha256:* ]]; then
+    printf 'validate-deploy: FAIL deploy/Dockerfile: base image %s is not pinned by digest (%s)\n' "${ref:-?}" "$line"
+    dockerfile_failed=1
+  fi
+done < <(grep -E '^FROM ' deploy/Dockerfile)
+
 dirs=(deploy/base)
 for d in deploy/overlays/*/; do
   [ -f "$d/kustomization.yaml" ] && dirs+=("${d%/}")
@@ -57,7 +74,7 @@ done
 # gets a throwaway random token; a token that is there is rendered as it is and checked below
 # (the servers refuse one under 16 bytes or one that reads as a placeholder).
 cp -r deploy "$tmp/deploy"
-for d in "${dirs[@]}"; do
+for d in deploy/cluster "${dirs[@]}"; do
   if grep -q 'token=token' "$d/kustomization.yaml" 2>/dev/null && [ ! -f "$d/token" ]; then
     head -c 32 /dev/urandom | base64 | tr -d '\n' > "$tmp/$d/token"
     log "${d#deploy/}: no ./token (git-ignored; create one for a real cluster); rendered with a throwaway random token"
@@ -94,8 +111,12 @@ RENDER_FAILED = int(sys.argv[2])
 TARGETS = [a.split("=", 1) for a in sys.argv[3:]]
 
 WORKLOAD_KINDS = {"StatefulSet", "Deployment", "Job", "DaemonSet"}
-# Secrets that a deployment creates by hand (`kubectl create secret`), not kustomize.
-EXTERNAL_SECRETS = {"acrnav-tls"}
+# Secrets that a deployment creates by hand (`kubectl create secret`), not kustomize: the TLS
+# Secret of each component (deploy/make-tls-secrets.sh).
+EXTERNAL_SECRETS = {"acrnav-tls-replay", "acrnav-tls-learner", "acrnav-tls-actor"}
+# Overlays that must be TLS (the default one) and mutual TLS.
+REQUIRE_TLS = {"overlays/example", "overlays/example-mtls"}
+REQUIRE_MTLS = {"overlays/example-mtls"}
 # The base mounts Secret acrnav-token but leaves creating it to the overlays.
 EXTERNAL_SECRETS_BY_TARGET = {"base": {"acrnav-token"}}
 DEFAULT_EXPECT = {
@@ -227,6 +248,9 @@ def check(label, path):
     services = {n: d for (k, n), d in objs.items() if k == "Service"}
     workloads = [(k, n, d) for (k, n), d in objs.items() if k in WORKLOAD_KINDS]
     actors_deployed = 0
+    servers = []  # (container obj, tls, mtls) of every container serving gRPC
+    clients = []  # (container obj, args) of every container dialling --replay/--learner
+    key_secrets = collections.defaultdict(set)  # TLS key Secret -> workloads mounting it
     for kind, name, w in workloads:
         obj = (kind, name)
         spec = w["spec"]
@@ -352,7 +376,19 @@ def check(label, path):
                 err(cobj, "securityContext.readOnlyRootFilesystem must be true")
             elif "/tmp" not in mounts:
                 err(cobj, "read-only root filesystem needs a volume at /tmp")
-            for fl in ("config", "token-file", "tls-cert", "tls-key", "tls-ca", "checkpoint-dir", "out"):
+            if flag(args, "listen") or flag(args, "monitor-listen"):
+                servers.append((cobj, bool(flag(args, "tls-cert")), bool(flag(args, "tls-client-ca"))))
+            if flag(args, "replay") or flag(args, "learner"):
+                clients.append((cobj, args))
+            for fl in ("tls-key", "tls-client-key"):
+                key = flag(args, fl)
+                if key:
+                    m = max((m for m in mounts if covered(key, [m])), key=len, default=None)
+                    sec = volumes.get(mounts.get(m), {}).get("secret", {}).get("secretName")
+                    if sec:
+                        key_secrets[sec].add(name)
+            for fl in ("config", "token-file", "tls-cert", "tls-key", "tls-ca", "tls-client-ca",
+                       "tls-client-cert", "tls-client-key", "checkpoint-dir", "out"):
                 val = flag(args, fl)
                 if val and val.startswith("/") and not covered(val, mounts):
                     err(cobj, f"--{fl}={val} is on no mounted volume")
@@ -392,6 +428,35 @@ def check(label, path):
                     err(cobj, f"--{fl}={url}: Service {svc_name} has no port {port}")
             if cmd == "actor-worker":
                 actors_deployed += replicas
+
+    # 3b. TLS done whole.
+    tls = {t for _, t, _ in servers}
+    if len(tls) > 1:
+        plain = [o[1] for o, t, _ in servers if not t]
+        err(("TLS", "servers"), f"half-TLS deployment: some gRPC servers speak TLS, these do not: {plain}")
+    if label in REQUIRE_TLS and tls != {True}:
+        err(("TLS", "servers"), "this overlay must serve TLS on every gRPC endpoint (the default is TLS)")
+    mtls = any(m for _, _, m in servers)
+    if mtls and not all(m for _, _, m in servers):
+        err(("TLS", "servers"), "some servers require client certificates and some do not")
+    if label in REQUIRE_MTLS and not mtls:
+        err(("TLS", "servers"), "this overlay must require client certificates (--tls-client-ca)")
+    for cobj, args in clients:
+        for fl in ("replay", "learner"):
+            url = flag(args, fl)
+            if not url:
+                continue
+            https = urlsplit(url).scheme == "https"
+            if https != (True in tls):
+                err(cobj, f"--{fl}={url}: the scheme must be {'https' if True in tls else 'http'} "
+                          f"when the servers {'speak' if True in tls else 'do not speak'} TLS")
+            if https and not flag(args, "tls-ca"):
+                err(cobj, f"--{fl}={url}: https without --tls-ca")
+        if mtls and not (flag(args, "tls-client-cert") and flag(args, "tls-client-key")):
+            err(cobj, "the servers require client certificates: --tls-client-cert and --tls-client-key missing")
+    for sec, users in key_secrets.items():
+        if len(users) > 1:
+            err(("Secret", sec), f"holds a private key mounted by {sorted(users)}: give each component its own")
 
     # 4. Services select pods and name their ports.
     for sname, s in services.items():
@@ -449,4 +514,5 @@ failed += RENDER_FAILED
 print(f"validate-deploy: {passed} passed, {failed} failed")
 sys.exit(1 if failed else 0)
 PY
+if [ "$dockerfile_failed" -ne 0 ]; then rc=1; else log "deploy/Dockerfile: every base image pinned by digest"; fi
 exit "$rc"

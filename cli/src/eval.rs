@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use acrnav_learner::PolicyNet;
-use acrnav_learner::eval::{EpisodeRecord, EvalSummary, evaluate};
+use acrnav_learner::eval::{EpisodeRecord, EvalSummary, MoverImpacts, evaluate};
 use acrnav_sim::{MoverClearance, Scenario};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
@@ -179,8 +179,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         )
         .with_context(|| format!("evaluating on {name}"))?;
         let s = EvalSummary::of(&records);
+        let impacts = s.mover_impacts.unwrap_or_default();
         println!(
-            "{label:8} {:14} success {:5.1}% (se {:.1})  collision {:5.1}% (wall {:.1}, static {:.1}, mover {:.1})  timeout {:4.1}%  spin {:4.1}%  path {:.3} m  efficiency {:.3}  time {:.1} s",
+            "{label:8} {:14} success {:5.1}% (se {:.1})  collision {:5.1}% (wall {:.1}, static {:.1}, mover {:.1}: drove into {:.1}, run into {:.1}, standing {:.1})  timeout {:4.1}%  spin {:4.1}%  path {:.3} m  efficiency {:.3}  time {:.1} s",
             scenario.name,
             100.0 * s.success_rate,
             100.0 * s.success_stderr,
@@ -188,6 +189,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             100.0 * s.collision_wall_rate,
             100.0 * s.collision_static_rate,
             100.0 * s.collision_mover_rate,
+            100.0 * impacts.drove_into_rate,
+            100.0 * impacts.struck_rate,
+            100.0 * impacts.standing_rate,
             100.0 * s.timeout_rate,
             100.0 * s.spin_rate,
             s.mean_success_path,
@@ -454,16 +458,60 @@ pub fn test_tables(groups: &[Group<'_>]) -> String {
     }
     md.push('\n');
     md.push_str(&outcome_table(groups, &TEST_SCENARIOS));
+    md.push_str(&impact_table(groups, &TEST_SCENARIOS));
     md
 }
 
-/// Collision split, timeouts and spinning, mean over seeds.
-fn outcome_table(groups: &[Group<'_>], scenarios: &[&str]) -> String {
-    let mut md = String::new();
-    let _ = writeln!(
-        md,
-        "## Outcomes by cause (mean over seeds): collision with wall / static obstacle / moving cylinder, timeout, spinning\n"
+/// How the mover collisions came about ([`MoverImpacts`]), mean over
+/// the seeds whose files record it; empty when none does (files written before it was).
+fn impact_table(groups: &[Group<'_>], scenarios: &[&str]) -> String {
+    let per_seed = |g: &Group<'_>, e: &str, f: fn(&MoverImpacts) -> f64| -> Vec<f64> {
+        g.files
+            .iter()
+            .filter_map(|x| x.results.iter().find(|r| r.scenario == e))
+            .filter_map(|r| r.summary.mover_impacts.as_ref().map(f))
+            .collect()
+    };
+    let recorded = groups.iter().any(|g| {
+        scenarios
+            .iter()
+            .any(|e| !per_seed(g, e, |m| m.struck_rate).is_empty())
+    });
+    if !recorded {
+        return String::new();
+    }
+    let mut md = String::from("\n");
+    table_head(
+        &mut md,
+        "Mover collisions by how they came about (% of episodes, mean over seeds): the robot drove into the mover / was run into by it (standing)",
+        scenarios,
     );
+    for g in groups {
+        let mut row = format!("| {} |", g.label);
+        for e in scenarios {
+            let m = |f: fn(&MoverImpacts) -> f64| {
+                let v = per_seed(g, e, f);
+                (!v.is_empty()).then(|| 100.0 * v.iter().sum::<f64>() / v.len() as f64)
+            };
+            match (
+                m(|x| x.drove_into_rate),
+                m(|x| x.struck_rate),
+                m(|x| x.standing_rate),
+            ) {
+                (Some(d), Some(s), Some(st)) => {
+                    let _ = write!(row, " {d:.1} / {s:.1} ({st:.1}) |");
+                }
+                _ => row.push_str(" - |"),
+            }
+        }
+        let _ = writeln!(md, "{row}");
+    }
+    md
+}
+
+/// A `## title` and the head of a table with one column per scenario.
+fn table_head(md: &mut String, title: &str, scenarios: &[&str]) {
+    let _ = writeln!(md, "## {title}\n");
     let mut head = "| Method |".to_owned();
     let mut rule = "|---|".to_owned();
     for s in scenarios {
@@ -471,6 +519,16 @@ fn outcome_table(groups: &[Group<'_>], scenarios: &[&str]) -> String {
         rule.push_str("---|");
     }
     let _ = writeln!(md, "{head}\n{rule}");
+}
+
+/// Collision split, timeouts and spinning, mean over seeds.
+fn outcome_table(groups: &[Group<'_>], scenarios: &[&str]) -> String {
+    let mut md = String::new();
+    table_head(
+        &mut md,
+        "Outcomes by cause (mean over seeds): collision with wall / static obstacle / moving cylinder, timeout, spinning",
+        scenarios,
+    );
     for g in groups {
         let mut row = format!("| {} |", g.label);
         for e in scenarios {
@@ -541,6 +599,7 @@ pub fn scenario_table(groups: &[Group<'_>], title: &str, only: Option<&[String]>
     let refs: Vec<&str> = scenarios.iter().map(String::as_str).collect();
     md.push('\n');
     md.push_str(&outcome_table(groups, &refs));
+    md.push_str(&impact_table(groups, &refs));
     md
 }
 
@@ -757,5 +816,27 @@ mod tests {
             !val.contains("env3 |"),
             "test worlds stay out of the validation table: {val}"
         );
+    }
+
+    #[test]
+    fn the_impact_table_appears_only_with_recorded_impacts() {
+        let old = vec![file("ACR-TD3", 0, [0.9, 0.9])];
+        assert!(impact_table(&group(&old), &["env3"]).is_empty());
+        let mut files = vec![
+            file("ACR-TD3", 0, [0.9, 0.9]),
+            file("ACR-TD3", 1, [0.9, 0.9]),
+        ];
+        for (f, struck) in files.iter_mut().zip([0.06, 0.04]) {
+            f.results[0].summary.mover_impacts = Some(MoverImpacts {
+                struck_rate: struck,
+                standing_rate: 0.01,
+                drove_into_rate: 0.1 - struck,
+            });
+        }
+        // One seed of a second label without the record: "-" there, not a zero.
+        files.push(file("TD3", 0, [0.8, 0.8]));
+        let md = impact_table(&group(&files), &["env3", "val-a"]);
+        assert!(md.contains("| ACR-TD3 | 5.0 / 5.0 (1.0) | - |"), "{md}");
+        assert!(md.contains("| TD3 | - | - |"), "{md}");
     }
 }

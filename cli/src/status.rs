@@ -339,41 +339,82 @@ fn render(snaps: &[(&Target, Result<Stats, String>)]) -> String {
 /// `acrnav certs` flags.
 #[derive(Debug, clap::Args)]
 pub struct CertsArgs {
-    /// Folder for ca.crt, tls.crt, tls.key (the names of a Kubernetes TLS Secret plus its CA).
+    /// Folder for ca.crt, tls.crt, tls.key (the names of a Kubernetes TLS Secret plus its CA);
+    /// with `--component`, ca.crt and one sub-folder per component.
     #[arg(long)]
     pub out: PathBuf,
-    /// DNS names or IP addresses the server certificate is valid for (repeatable).
-    #[arg(long = "host", required = true)]
+    /// DNS names or IP addresses of the one server certificate (repeatable).
+    #[arg(
+        long = "host",
+        required_unless_present = "components",
+        conflicts_with = "components"
+    )]
     pub hosts: Vec<String>,
+    /// A certificate per component, so no component holds another's key: `NAME=HOST,HOST`
+    /// (a server certificate, also usable as a client one for mutual TLS) or `NAME` alone (a
+    /// client-only certificate, e.g. an operator's for `acrnav status`). Repeatable;
+    /// `deploy/make-tls-secrets.sh` names the Kubernetes set.
+    #[arg(long = "component", value_name = "NAME[=HOSTS]")]
+    pub components: Vec<acrnav_ops::certs::LeafSpec>,
 }
 
-/// Writes a new private CA and a server certificate signed by it.
-pub fn certs(args: &CertsArgs) -> Result<()> {
-    let c = acrnav_ops::certs::generate(&args.hosts)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    for (name, text) in [
-        ("ca.crt", &c.ca_pem),
-        ("tls.crt", &c.cert_pem),
-        ("tls.key", &c.key_pem),
-    ] {
-        let p = args.out.join(name);
+/// Writes `files` (name, text) into `dir`, the keys readable by the owner only.
+fn write_pem_files(dir: &std::path::Path, files: &[(&str, &str)]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, text) in files {
+        let p = dir.join(name);
         std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        #[cfg(unix)]
+        if name.ends_with(".key") {
+            use std::os::unix::fs::PermissionsExt as _;
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600))
+                .with_context(|| format!("restricting {}", p.display()))?;
+        }
     }
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt as _;
-        std::fs::set_permissions(
-            args.out.join("tls.key"),
-            std::fs::Permissions::from_mode(0o600),
+    Ok(())
+}
+
+/// Writes a new private CA and the certificates signed by it.
+pub fn certs(args: &CertsArgs) -> Result<()> {
+    if args.components.is_empty() {
+        let c = acrnav_ops::certs::generate(&args.hosts)?;
+        write_pem_files(
+            &args.out,
+            &[
+                ("ca.crt", &c.ca_pem),
+                ("tls.crt", &c.cert_pem),
+                ("tls.key", &c.key_pem),
+            ],
         )?;
+        println!(
+            "wrote {0}/ca.crt, {0}/tls.crt, {0}/tls.key for {1}\n\
+             servers: --tls-cert {0}/tls.crt --tls-key {0}/tls.key; clients: --tls-ca {0}/ca.crt",
+            args.out.display(),
+            args.hosts.join(", ")
+        );
+        return Ok(());
     }
-    println!(
-        "wrote {0}/ca.crt, {0}/tls.crt, {0}/tls.key for {1}\n\
-         servers: --tls-cert {0}/tls.crt --tls-key {0}/tls.key; clients: --tls-ca {0}/ca.crt\n\
-         Kubernetes: kubectl create secret generic acrnav-tls --from-file={0}/tls.crt --from-file={0}/tls.key --from-file={0}/ca.crt",
-        args.out.display(),
-        args.hosts.join(", ")
-    );
+    let set = acrnav_ops::certs::generate_set(&args.components)?;
+    write_pem_files(&args.out, &[("ca.crt", &set.ca_pem)])?;
+    for (leaf, spec) in set.leaves.iter().zip(&args.components) {
+        let dir = args.out.join(&leaf.name);
+        write_pem_files(
+            &dir,
+            &[
+                ("ca.crt", &set.ca_pem),
+                ("tls.crt", &leaf.cert_pem),
+                ("tls.key", &leaf.key_pem),
+            ],
+        )?;
+        let hosts = if spec.hosts.is_empty() {
+            "client only".to_owned()
+        } else {
+            spec.hosts.join(", ")
+        };
+        println!(
+            "wrote {}/{{ca.crt,tls.crt,tls.key}} ({hosts})",
+            dir.display()
+        );
+    }
     Ok(())
 }

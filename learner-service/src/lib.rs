@@ -28,7 +28,7 @@
 //! - [`LearnerArgs`]: the flags; [`run`]: the process.
 //! - `PolicyService`, `MonitorService`: the gRPC services; `train_loop`: the update thread.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -40,6 +40,7 @@ use acrnav_learner::fsio::{self, write_atomic};
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, TensorBatch, UpdateStats};
 use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
+use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::monitor_server::{Monitor, MonitorServer};
 use acrnav_proto::v1::policy_server::{Policy, PolicyServer};
 use acrnav_proto::v1::replay_client::ReplayClient;
@@ -59,6 +60,8 @@ const ACT_DIM: u32 = acrnav_learner::agent::ACT_DIM as u32;
 /// An actor that reported within this is active: the count is what actors pace by, so a
 /// Deployment scaled up or down re-divides the learner's budget within seconds.
 const ACTIVE_ACTOR_WINDOW: Duration = Duration::from_secs(10);
+/// How often the learner asks the replay-server which actors inserted transitions lately.
+const INSERTERS_POLL: Duration = Duration::from_secs(2);
 
 /// The learner's flags.
 #[derive(Debug, Clone, clap::Parser)]
@@ -158,6 +161,31 @@ struct Shared {
     losses: Mutex<Losses>,
     rate: Mutex<RateMeter>,
     actors: Mutex<HashMap<String, ActorSeen>>,
+    inserters: Mutex<Option<Inserters>>,
+}
+
+/// The actor ids the replay-server saw inserting within [`ACTIVE_ACTOR_WINDOW`], as of a poll.
+#[derive(Debug)]
+struct Inserters {
+    at: Instant,
+    ids: HashSet<String>,
+}
+
+/// The actors the others pace by: those that reported within [`ACTIVE_ACTOR_WINDOW`] and, while
+/// the replay-server's view is fresh (polled within the window), that it saw inserting in it
+/// too, so that a client reporting made-up ids (with the token) cannot divide the honest
+/// actors' budget. Without a fresh view (the replay-server unreachable) the reports alone count.
+fn count_active(
+    actors: &HashMap<String, ActorSeen>,
+    inserters: Option<&Inserters>,
+    now: Instant,
+) -> usize {
+    let fresh = inserters.filter(|i| now.saturating_duration_since(i.at) <= ACTIVE_ACTOR_WINDOW);
+    actors
+        .iter()
+        .filter(|(_, a)| now.saturating_duration_since(a.seen) <= ACTIVE_ACTOR_WINDOW)
+        .filter(|(id, _)| fresh.is_none_or(|i| i.ids.contains(*id)))
+        .count()
 }
 
 /// A rate (updates per second) from a monotone counter, over windows of at least
@@ -296,11 +324,17 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
     let prefetch = cfg.distributed.prefetch as usize;
     let (batch_tx, batch_rx) = std::sync::mpsc::sync_channel::<SampledBatch>(prefetch);
     let sampler = tokio::spawn(sample_loop(
-        security,
+        security.clone(),
         args.replay.clone(),
         cfg.agent.batch_size as u32,
         cfg.distributed.prefetch,
         batch_tx,
+        shared.clone(),
+        stop.clone(),
+    ));
+    let poller = tokio::spawn(inserters_loop(
+        security,
+        args.replay.clone(),
         shared.clone(),
         stop.clone(),
     ));
@@ -339,6 +373,7 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
         .await?
         .map_err(|_| anyhow::anyhow!("the update thread panicked"))?;
     sampler.abort();
+    poller.abort();
     // Graceful, but bounded: a client that keeps its connection open must not hold us up.
     let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
     side_stop.cancel();
@@ -356,6 +391,56 @@ pub async fn run(args: LearnerArgs, shutdown: impl Future<Output = ()>) -> anyho
 async fn wait_flag(flag: Arc<AtomicBool>) {
     while !flag.load(Ordering::SeqCst) {
         tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Polls the replay-server's `Monitor/GetStats` every [`INSERTERS_POLL`] for the actors it saw
+/// inserting within [`ACTIVE_ACTOR_WINDOW`] (see [`count_active`]); reconnects with backoff.
+async fn inserters_loop(
+    security: Arc<acrnav_ops::Security>,
+    addr: String,
+    shared: Arc<Shared>,
+    stop: Arc<AtomicBool>,
+) {
+    let Ok(endpoint) = security.endpoint(&addr) else {
+        return; // sample_loop reports the bad address
+    };
+    while !stop.load(Ordering::SeqCst) {
+        let Ok(channel) = acrnav_ops::client::connect_with_backoff(&endpoint, None, || {
+            stop.load(Ordering::SeqCst)
+        })
+        .await
+        else {
+            return;
+        };
+        let mut client = MonitorClient::new(security.channel(channel));
+        while !stop.load(Ordering::SeqCst) {
+            match client.get_stats(StatsRequest {}).await {
+                Ok(r) => {
+                    let window = ACTIVE_ACTOR_WINDOW.as_secs_f64();
+                    let ids = r
+                        .into_inner()
+                        .actors
+                        .into_iter()
+                        .filter(|a| a.seconds_since_seen <= window)
+                        .map(|a| a.actor_id)
+                        .collect();
+                    *shared
+                        .inserters
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(Inserters {
+                        at: Instant::now(),
+                        ids,
+                    });
+                }
+                Err(status) => {
+                    debug!(%status, "replay-server stats unavailable; actors count by reports alone");
+                    break;
+                }
+            }
+            tokio::time::sleep(INSERTERS_POLL).await;
+        }
+        tokio::time::sleep(INSERTERS_POLL).await;
     }
 }
 
@@ -757,10 +842,12 @@ impl Policy for PolicyService {
                     seen: Instant::now(),
                 },
             );
-            actors
-                .values()
-                .filter(|a| a.seen.elapsed() <= ACTIVE_ACTOR_WINDOW)
-                .count()
+            let inserters = self
+                .shared
+                .inserters
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            count_active(&actors, inserters.as_ref(), Instant::now())
         };
         Ok(Response::new(ActorReportAck {
             latest_version: self.shared.version.load(Ordering::Relaxed),
@@ -866,6 +953,35 @@ impl Monitor for MonitorService {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_actors_the_replay_server_saw_inserting_count_while_its_view_is_fresh() {
+        let now = Instant::now();
+        let seen = |ago: u64| ActorSeen {
+            policy_version: 0,
+            env_steps: 0,
+            episodes: 0,
+            seen: now - Duration::from_secs(ago),
+        };
+        let mut actors = HashMap::new();
+        actors.insert("actor-0".to_owned(), seen(1));
+        actors.insert("actor-1".to_owned(), seen(2));
+        actors.insert("actor-9".to_owned(), seen(30)); // went quiet
+        for i in 0..100 {
+            actors.insert(format!("made-up-{i}"), seen(0)); // reports, never inserts
+        }
+        assert_eq!(count_active(&actors, None, now), 102, "reports alone");
+        let view = |ago: u64| Inserters {
+            at: now - Duration::from_secs(ago),
+            ids: ["actor-0", "actor-1", "actor-9"]
+                .map(str::to_owned)
+                .into_iter()
+                .collect(),
+        };
+        assert_eq!(count_active(&actors, Some(&view(1)), now), 2);
+        // A stale view (the replay-server unreachable for longer than the window) is ignored.
+        assert_eq!(count_active(&actors, Some(&view(60)), now), 102);
+    }
 
     #[test]
     fn rate_meter_never_underflows_when_readers_race() {

@@ -1,10 +1,12 @@
 //! Deterministic evaluation of a policy on a scenario: N episodes run side by side (one
 //! environment each, batched inference), with outcomes, path lengths, time to goal and the
-//! spin-in-place detector.
+//! spin-in-place detector; a collision with a mover also records how it came about (the
+//! simulator's `Impact`: whether the robot drove into the mover or was run into, standing or
+//! not), summarised as [`MoverImpacts`].
 
 use std::sync::Arc;
 
-use acrnav_sim::{Contact, EnvConfig, Outcome, Scenario};
+use acrnav_sim::{Contact, EnvConfig, Impact, Outcome, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::error::LearnerError;
@@ -29,6 +31,9 @@ pub struct EpisodeRecord {
     /// What was hit, for a collision.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hit: Option<Contact>,
+    /// For a collision with a mover, how it came about.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub impact: Option<Impact>,
     /// Undiscounted, unscaled return.
     pub episode_return: f32,
     /// The spin-in-place detector fired.
@@ -38,6 +43,37 @@ pub struct EpisodeRecord {
     /// Robot positions, when recorded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<Vec<(f32, f32)>>,
+}
+
+/// The collisions with movers of a set of episodes, by how they came about ([`Impact`]), as
+/// fractions of all its episodes.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, Default, PartialEq)]
+pub struct MoverImpacts {
+    /// The mover closed the gap at least as fast as the robot ([`Impact::struck`]): the robot
+    /// was run into while standing, retreating or crossing.
+    pub struck_rate: f64,
+    /// The robot stood ([`Impact::standing`]).
+    pub standing_rate: f64,
+    /// The robot drove into the mover faster than the mover closed in.
+    pub drove_into_rate: f64,
+}
+
+impl MoverImpacts {
+    fn of(records: &[EpisodeRecord]) -> Self {
+        let n = records.len().max(1) as f64;
+        let count = |f: fn(&Impact) -> bool| {
+            records
+                .iter()
+                .filter(|r| r.impact.as_ref().is_some_and(f))
+                .count() as f64
+                / n
+        };
+        Self {
+            struck_rate: count(Impact::struck),
+            standing_rate: count(|i| i.standing),
+            drove_into_rate: count(|i| !i.struck()),
+        }
+    }
 }
 
 /// Summary of one set of episodes.
@@ -57,6 +93,10 @@ pub struct EvalSummary {
     pub collision_mover_rate: f64,
     /// Collisions per moving cylinder (index in the scenario), for fixed worlds.
     pub collisions_by_mover: Vec<u32>,
+    /// How the collisions with movers came about (absent in files written before it was
+    /// recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mover_impacts: Option<MoverImpacts>,
     /// Standard error of `success_rate` (binomial, `sqrt(p (1 - p) / n)`).
     pub success_stderr: f64,
     /// Fraction that timed out.
@@ -117,6 +157,7 @@ impl EvalSummary {
             collision_static_rate: hit(|c| matches!(c, Contact::Static(_))),
             collision_mover_rate: hit(|c| matches!(c, Contact::Mover(_))),
             collisions_by_mover: by_mover,
+            mover_impacts: Some(MoverImpacts::of(records)),
             timeout_rate: frac(Outcome::Timeout),
             spin_rate: records.iter().filter(|r| r.spun).count() as f64 / n,
             mean_success_path: mean(&|r| f64::from(r.path_length)),
@@ -172,6 +213,7 @@ pub fn evaluate(
                 path_length: end.path_length,
                 start_distance: end.start_distance,
                 hit: end.contact,
+                impact: end.impact,
                 episode_return: end.episode_return,
                 spun: end.spinning,
                 goal: end.goal,

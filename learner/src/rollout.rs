@@ -20,7 +20,7 @@ use std::sync::Arc;
 use acrnav_replay::TransitionsRef;
 use acrnav_sim::analysis::SpinDetector;
 use acrnav_sim::{
-    ACT_DIM, Contact, EnvConfig, Outcome, RewardTerms, RobotConfig, Scenario, VecEnv,
+    ACT_DIM, Contact, EnvConfig, Impact, Outcome, RewardTerms, RobotConfig, Scenario, VecEnv,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -56,6 +56,8 @@ pub struct EpisodeEnd {
     pub outcome: Outcome,
     /// What the robot touched, for a collision.
     pub contact: Option<Contact>,
+    /// On a collision with a mover, how it came about.
+    pub impact: Option<Impact>,
     /// Undiscounted return.
     pub episode_return: f32,
     /// Summed reward terms ([`TERM_NAMES`] order).
@@ -241,6 +243,7 @@ impl Rollout {
                     env: i,
                     outcome: info.outcome,
                     contact: (info.outcome == Outcome::Collision).then_some(info.contact),
+                    impact: info.impact,
                     episode_return: self.returns[i],
                     terms: self.terms[i],
                     length: info.step,

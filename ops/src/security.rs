@@ -1,9 +1,11 @@
 //! TLS and the shared token.
 //!
 //! Servers: [`Security::server`] gives a `tonic` server builder with TLS (when
-//! `--tls-cert`/`--tls-key` are set) and the [`AuthLayer`] (when a token is configured).
-//! Clients: [`Security::endpoint`] (TLS with `--tls-ca`) and [`Security::channel`] (the token
-//! on every request).
+//! `--tls-cert`/`--tls-key` are set), mutual TLS (when `--tls-client-ca` is set too: a client
+//! without a certificate signed by that CA fails the handshake, before any request) and the
+//! [`AuthLayer`] (when a token is configured).
+//! Clients: [`Security::endpoint`] (TLS with `--tls-ca`, presenting `--tls-client-cert` when a
+//! server asks) and [`Security::channel`] (the token on every request).
 //!
 //! The token comes from `--token-file FILE`, else `ACRNAV_TOKEN_FILE`, else `ACRNAV_TOKEN`;
 //! never from a flag value, which any user of the host could read in the process list. Leading
@@ -63,6 +65,10 @@ pub struct SecurityArgs {
     /// The private key of `--tls-cert` (PEM).
     #[arg(long, value_name = "FILE", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Mutual TLS: accept only clients presenting a certificate signed by this CA (PEM; needs
+    /// `--tls-cert`). Health on `--health-listen` stays plaintext and open, for probes.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_client_ca: Option<PathBuf>,
     /// Require the token for monitoring (`Monitor`, reflection, and `GET /metrics` on
     /// `--metrics-listen`) too; health stays open.
     #[arg(long)]
@@ -81,6 +87,13 @@ pub struct ClientSecurityArgs {
     /// Server name expected in the other components' certificates (default: the address' host).
     #[arg(long, value_name = "NAME")]
     pub tls_domain: Option<String>,
+    /// Mutual TLS: the certificate (PEM) to present to servers that ask for one (needs
+    /// `--tls-client-key` and `--tls-ca`).
+    #[arg(long, value_name = "FILE", requires = "tls_client_key")]
+    pub tls_client_cert: Option<PathBuf>,
+    /// The private key of `--tls-client-cert` (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_client_cert")]
+    pub tls_client_key: Option<PathBuf>,
     /// File holding the shared token (else `ACRNAV_TOKEN_FILE`, else `ACRNAV_TOKEN`); the
     /// data-plane RPCs require it.
     #[arg(long, value_name = "FILE")]
@@ -144,7 +157,11 @@ impl Token {
 #[derive(Debug, Clone, Default)]
 pub struct Security {
     server_tls: Option<(Vec<u8>, Vec<u8>)>,
+    /// Mutual TLS: the CA client certificates must chain to.
+    server_client_ca: Option<Vec<u8>>,
     client_ca: Option<Vec<u8>>,
+    /// Mutual TLS: the certificate and key this process presents as a client.
+    client_identity: Option<(Vec<u8>, Vec<u8>)>,
     domain: Option<String>,
     token: Option<Token>,
     protect_monitoring: bool,
@@ -177,12 +194,37 @@ impl Security {
                 ));
             }
         };
+        let server_client_ca = match (&args.tls_client_ca, &server_tls) {
+            (Some(p), Some(_)) => Some(read(p, "--tls-client-ca")?),
+            (Some(_), None) => {
+                return Err(OpsError::Invalid(
+                    "--tls-client-ca (mutual TLS) needs --tls-cert and --tls-key".into(),
+                ));
+            }
+            (None, _) => None,
+        };
         let client_ca = args
             .client
             .tls_ca
             .as_deref()
             .map(|p| read(p, "--tls-ca"))
             .transpose()?;
+        let client_identity = match (&args.client.tls_client_cert, &args.client.tls_client_key) {
+            (Some(c), Some(k)) => {
+                Some((read(c, "--tls-client-cert")?, read(k, "--tls-client-key")?))
+            }
+            (None, None) => None,
+            _ => {
+                return Err(OpsError::Invalid(
+                    "--tls-client-cert and --tls-client-key go together".into(),
+                ));
+            }
+        };
+        if client_identity.is_some() && client_ca.is_none() {
+            return Err(OpsError::Invalid(
+                "--tls-client-cert (mutual TLS) needs --tls-ca: a client certificate is only sent over TLS".into(),
+            ));
+        }
         let token = if let Some(path) = &args.client.token_file {
             Some(token_from_file(path, "--token-file")?)
         } else if let Some(path) = env(TOKEN_FILE_ENV).filter(|p| !p.is_empty()) {
@@ -200,7 +242,9 @@ impl Security {
         }
         Ok(Self {
             server_tls,
+            server_client_ca,
             client_ca,
+            client_identity,
             domain: args.client.tls_domain.clone(),
             token,
             protect_monitoring: args.protect_monitoring,
@@ -225,6 +269,25 @@ impl Security {
         self.client_ca = Some(ca_pem);
         self.domain = domain;
         self
+    }
+
+    /// Mutual TLS as a server: accept only clients whose certificate chains to this PEM CA
+    /// (takes effect with [`Security::with_server_tls`]).
+    pub fn with_client_auth(mut self, ca_pem: Vec<u8>) -> Self {
+        self.server_client_ca = Some(ca_pem);
+        self
+    }
+
+    /// Mutual TLS as a client: present this PEM certificate and key (with
+    /// [`Security::with_client_tls`]).
+    pub fn with_client_identity(mut self, cert_pem: Vec<u8>, key_pem: Vec<u8>) -> Self {
+        self.client_identity = Some((cert_pem, key_pem));
+        self
+    }
+
+    /// Whether servers require client certificates (mutual TLS).
+    pub fn requires_client_certs(&self) -> bool {
+        self.server_tls.is_some() && self.server_client_ca.is_some()
     }
 
     /// Whether the data-plane RPCs require a token.
@@ -280,9 +343,13 @@ impl Security {
             .max_concurrent_streams(Some(crate::limits::MAX_CONCURRENT_STREAMS))
             .tcp_nodelay(true);
         if let Some((cert, key)) = &self.server_tls {
-            let tls = ServerTlsConfig::new().identity(Identity::from_pem(cert, key));
+            let mut tls = ServerTlsConfig::new().identity(Identity::from_pem(cert, key));
+            if let Some(ca) = &self.server_client_ca {
+                tls = tls.client_ca_root(Certificate::from_pem(ca));
+            }
             builder = builder.tls_config(tls).map_err(|e| OpsError::Tls {
-                what: "the server certificate and key (--tls-cert, --tls-key)".into(),
+                what: "the server TLS configuration (--tls-cert, --tls-key, --tls-client-ca)"
+                    .into(),
                 reason: error_chain(&e),
             })?;
         }
@@ -320,6 +387,9 @@ impl Security {
         let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca));
         if let Some(d) = &self.domain {
             tls = tls.domain_name(d.clone());
+        }
+        if let Some((cert, key)) = &self.client_identity {
+            tls = tls.identity(Identity::from_pem(cert, key));
         }
         endpoint.tls_config(tls).map_err(|e| OpsError::Tls {
             what: format!("the client configuration for {uri} (--tls-ca)"),
@@ -642,5 +712,52 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("--protect-monitoring"), "{e}");
+    }
+
+    #[test]
+    fn mutual_tls_flags_need_their_tls_side() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("pem");
+        std::fs::write(&f, "x").unwrap();
+        let a = SecurityArgs {
+            tls_client_ca: Some(f.clone()),
+            ..args()
+        };
+        let e = Security::from_args_and_env(&a, |_| None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--tls-client-ca") && e.contains("--tls-cert"),
+            "{e}"
+        );
+        let a = SecurityArgs::from(ClientSecurityArgs {
+            tls_client_cert: Some(f.clone()),
+            tls_client_key: Some(f.clone()),
+            ..ClientSecurityArgs::default()
+        });
+        let e = Security::from_args_and_env(&a, |_| None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--tls-client-cert") && e.contains("--tls-ca"),
+            "{e}"
+        );
+        let a = SecurityArgs::from(ClientSecurityArgs {
+            tls_ca: Some(f.clone()),
+            tls_client_cert: Some(f.clone()),
+            ..ClientSecurityArgs::default()
+        });
+        let e = Security::from_args_and_env(&a, |_| None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("go together"), "{e}");
+        let a = SecurityArgs {
+            tls_cert: Some(f.clone()),
+            tls_key: Some(f.clone()),
+            tls_client_ca: Some(f),
+            ..args()
+        };
+        let s = Security::from_args_and_env(&a, |_| None).unwrap();
+        assert!(s.requires_client_certs());
     }
 }

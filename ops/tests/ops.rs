@@ -1,6 +1,7 @@
 //! The ops crate end to end, in one process: a TLS server with the token check in front of a
 //! `Monitor` service (monitoring protected), health open, clients with and without the token or
-//! the right CA, and the Prometheus endpoint counting the refusals.
+//! the right CA, and the Prometheus endpoint counting the refusals; mutual TLS with a
+//! certificate per component; the connection limits.
 
 use std::time::Duration;
 
@@ -147,6 +148,69 @@ async fn tls_token_health_and_metrics() {
     for t in side {
         t.await.unwrap();
     }
+}
+
+/// Mutual TLS with a certificate per component: a client presenting its own certificate from
+/// the deployment's CA is served; one with none, or with one from another CA, is refused at
+/// the handshake (without hanging), even though it trusts the server.
+#[tokio::test]
+async fn mutual_tls_admits_only_clients_with_a_certificate_from_the_ca() {
+    use acrnav_ops::certs::{LeafSpec, generate_set};
+    let spec = |s: &str| s.parse::<LeafSpec>().unwrap();
+    let set = generate_set(&[
+        spec("replay=localhost"),
+        spec("actor=localhost"),
+        spec("operator"),
+    ])
+    .expect("certificates");
+    let leaf = |i: usize| {
+        (
+            set.leaves[i].cert_pem.clone().into_bytes(),
+            set.leaves[i].key_pem.clone().into_bytes(),
+        )
+    };
+    let ca = set.ca_pem.clone().into_bytes();
+    let (cert, key) = leaf(0);
+    let server_sec = Security::insecure()
+        .with_server_tls(cert, key)
+        .with_client_auth(ca.clone());
+    assert!(server_sec.requires_client_certs());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let stop = CancellationToken::new();
+    let server = tokio::spawn(
+        server_sec
+            .server(addr)
+            .expect("server")
+            .add_service(MonitorServer::new(Fixed))
+            .serve_with_incoming_shutdown(
+                acrnav_ops::incoming(listener),
+                stop.clone().cancelled_owned(),
+            ),
+    );
+    let target = format!("localhost:{}", addr.port());
+    let trusting = Security::insecure().with_client_tls(ca.clone(), None);
+    for i in [1, 2] {
+        let (c, k) = leaf(i);
+        let who = &set.leaves[i].name;
+        let s = get_stats(&target, &trusting.clone().with_client_identity(c, k))
+            .await
+            .unwrap_or_else(|e| panic!("{who}'s certificate must be accepted: {e:?}"));
+        assert_eq!(s.counters["things_total"], 42.0);
+    }
+    assert!(
+        get_stats(&target, &trusting).await.is_err(),
+        "a client without a certificate must be refused"
+    );
+    let other = acrnav_ops::certs::generate(&["localhost".into()]).unwrap();
+    let stranger =
+        trusting.with_client_identity(other.cert_pem.into_bytes(), other.key_pem.into_bytes());
+    assert!(
+        get_stats(&target, &stranger).await.is_err(),
+        "a certificate from another CA must be refused"
+    );
+    stop.cancel();
+    server.await.unwrap().unwrap();
 }
 
 /// A `GetStats` call over a connection from `source` (a loopback address of this host).

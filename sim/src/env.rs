@@ -61,6 +61,30 @@ pub enum Contact {
     Mover(usize),
 }
 
+/// How a collision with a moving cylinder came about: the closing speeds along the line between
+/// the two centres at contact, m/s, positive when approaching (the robot at its command, the
+/// mover at its average velocity over the step). Which of the two closed the gap tells a robot
+/// that drove into a mover from one that was run into while standing, retreating or crossing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Impact {
+    /// The robot's velocity towards the mover's centre.
+    pub robot_closing: Real,
+    /// The mover's velocity towards the robot's centre.
+    pub mover_closing: Real,
+    /// The robot's speed.
+    pub robot_speed: Real,
+    /// The robot stood: speed at most eq. 12's `reward.slow_speed`, what the reward counts as
+    /// stopped.
+    pub standing: bool,
+}
+
+impl Impact {
+    /// The mover closed the gap at least as fast as the robot: the robot was run into.
+    pub fn struck(&self) -> bool {
+        self.mover_closing >= self.robot_closing
+    }
+}
+
 /// Everything a user may want to know about the state after a step (or a reset).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StepInfo {
@@ -84,6 +108,9 @@ pub struct StepInfo {
     pub obstacle_bearing: Real,
     /// What that nearest surface belongs to; on a collision, what was hit.
     pub contact: Contact,
+    /// On a collision with a mover, how it came about.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub impact: Option<Impact>,
     /// The command applied in this step, after clamping.
     pub action: Action,
     /// Outcome after the step.
@@ -229,6 +256,7 @@ impl NavEnv {
                 obstacle_distance: 0.0,
                 obstacle_bearing: 0.0,
                 contact: Contact::Wall,
+                impact: None,
                 action: Action::default(),
                 outcome: Outcome::Running,
                 reward: RewardTerms::default(),
@@ -292,7 +320,12 @@ impl NavEnv {
         self.past_cursor = 0;
         self.prev_goal_distance = self.goal_geometry().0;
         self.info.episode += 1;
-        self.info = self.make_info(Outcome::Running, Action::default(), RewardTerms::default());
+        self.info = self.make_info(
+            Outcome::Running,
+            Action::default(),
+            RewardTerms::default(),
+            None,
+        );
         Ok(())
     }
 
@@ -419,7 +452,13 @@ impl NavEnv {
         (d.norm(), wrap_angle(d.y.atan2(d.x) - self.pose.yaw))
     }
 
-    fn make_info(&self, outcome: Outcome, action: Action, reward: RewardTerms) -> StepInfo {
+    fn make_info(
+        &self,
+        outcome: Outcome,
+        action: Action,
+        reward: RewardTerms,
+        impact: Option<Impact>,
+    ) -> StepInfo {
         let (goal_distance, goal_angle) = self.goal_geometry();
         let v = self.nearest.point - self.pose.position();
         let obstacle_bearing = if v.norm() > 0.0 {
@@ -438,6 +477,7 @@ impl NavEnv {
             obstacle_distance: self.nearest.distance,
             obstacle_bearing,
             contact: self.nearest.contact,
+            impact,
             action,
             outcome,
             reward,
@@ -468,6 +508,30 @@ impl NavEnv {
             r.mover_horizon,
             r.mover_margin,
         )
+    }
+
+    /// The [`Impact`] of a collision with mover `i`, `elapsed` s into the step (its centre at
+    /// the step's start is in `mover_before`).
+    fn impact(&self, i: usize, elapsed: Real) -> Impact {
+        debug_assert_eq!(self.mover_before.len(), self.movers.len());
+        let m = &self.movers[i];
+        let robot = self.pose.position();
+        let to_mover = m.center() - robot;
+        let n = if to_mover.norm() > 1e-9 {
+            to_mover.normalize()
+        } else {
+            Vector2::zeros()
+        };
+        let inv = if elapsed > 0.0 { 1.0 / elapsed } else { 0.0 };
+        let mover_velocity = (m.center() - self.mover_before[i]) * inv;
+        let (s, c) = self.pose.yaw.sin_cos();
+        let robot_velocity = Vector2::new(c, s) * self.prev_action.v;
+        Impact {
+            robot_closing: robot_velocity.dot(&n),
+            mover_closing: -mover_velocity.dot(&n),
+            robot_speed: self.prev_action.v,
+            standing: self.prev_action.v <= self.config.reward.slow_speed,
+        }
     }
 
     /// Clamps a command to the robot's limits; rejects non-finite values.
@@ -506,11 +570,11 @@ impl NavEnv {
             m.begin_step(dt, &mut self.rng);
         }
         let risk_on = self.config.reward.mover_coef != 0.0;
-        if risk_on {
-            self.mover_before.clear();
-            self.mover_before
-                .extend(self.movers.iter().map(Mover::center));
-        }
+        // The movers' centres at the step's start: their velocities for the risk term and for
+        // the impact of a collision.
+        self.mover_before.clear();
+        self.mover_before
+            .extend(self.movers.iter().map(Mover::center));
         let t0 = self.time;
         let mut outcome = Outcome::Running;
         for k in 1..=substeps {
@@ -548,6 +612,10 @@ impl NavEnv {
         } else {
             0.0
         };
+        let impact = match (outcome, self.nearest.contact) {
+            (Outcome::Collision, Contact::Mover(i)) => Some(self.impact(i, self.time - t0)),
+            _ => None,
+        };
         let terms = reward(
             &self.config.reward,
             &RewardInput {
@@ -561,7 +629,7 @@ impl NavEnv {
                 mover_risk: risk,
             },
         );
-        self.info = self.make_info(outcome, action, terms);
+        self.info = self.make_info(outcome, action, terms, impact);
         Ok(Step {
             reward: terms.total,
             terminated: outcome.is_terminated(),

@@ -44,7 +44,7 @@ pub use config::{
     EnvConfig, EpisodeConfig, GoalNorm, HistoryMode, LidarConfig, MoverClearance,
     ObservationConfig, RewardConfig, RobotConfig,
 };
-pub use env::{ACT_DIM, Action, Contact, NavEnv, Pose, Step, StepInfo};
+pub use env::{ACT_DIM, Action, Contact, Impact, NavEnv, Pose, Step, StepInfo};
 pub use error::{Result, SimError};
 pub use geometry::{Arena, Real, Shape};
 pub use reward::{Outcome, RewardTerms};

@@ -1,15 +1,18 @@
-# TLS (rustls) on every gRPC endpoint of replay-server, learner and actor-workers. Include it in
-# an overlay (`components: [../../components/tls]`, see ../../overlays/example-tls) after creating
-# Secret acrnav-tls in the namespace:
+# TLS (rustls) on every gRPC endpoint of replay-server, learner and actor-workers, with a
+# certificate per component, so that no pod holds another component's private key. Included by
+# ../../overlays/example (the default) and ../../overlays/example-mtls. Create the three Secrets
+# in the namespace first:
 #
-#   kubectl -n acrnav create secret generic acrnav-tls \
-#     --from-file=tls.crt --from-file=tls.key --from-file=ca.crt
+#   deploy/make-tls-secrets.sh acrnav          # acrnav certs + kubectl create secret, per component
 #
-# tls.crt/tls.key: a server certificate (signed by ca.crt) whose SANs cover the names the clients
-# dial: acrnav-replay-0.acrnav-replay, acrnav-learner (and their .<namespace>.svc forms if you
-# use those). ca.crt: the CA the clients trust. The servers get --tls-cert/--tls-key, the
-# clients (learner, actors) --tls-ca, and the addresses turn https://. The kubelet probes stay
-# on the plaintext health-only port 8081 (--health-listen): native gRPC probes cannot speak TLS.
+# Secret acrnav-tls-<component> (replay, learner, actor), keys tls.crt, tls.key, ca.crt: the
+# component's certificate (signed by ca.crt; server and client use, SANs covering the names the
+# clients dial: acrnav-replay-0.acrnav-replay, acrnav-learner, and their .<namespace>.svc forms)
+# and the CA every component trusts. The servers get --tls-cert/--tls-key, the clients (learner,
+# actors) --tls-ca, and the addresses turn https://. The kubelet probes stay on the plaintext
+# health-only port 8081 (--health-listen): native gRPC probes cannot speak TLS. A certificate
+# manager (cert-manager's Certificate objects writing the same three keys) can replace the
+# script; the Secret names are the contract.
 #
 # The `test` operations pin the argument positions of the base: if the base's args move, the
 # render fails here instead of silently producing a half-TLS deployment.
@@ -35,7 +38,7 @@ patches:
         value: {name: tls, mountPath: /etc/acrnav/tls, readOnly: true}
       - op: add
         path: /spec/template/spec/volumes/-
-        value: {name: tls, secret: {secretName: acrnav-tls, defaultMode: 0440}}
+        value: {name: tls, secret: {secretName: acrnav-tls-replay, defaultMode: 0440}}
   - target:
       kind: StatefulSet
       name: acrnav-learner
@@ -60,7 +63,7 @@ patches:
         value: {name: tls, mountPath: /etc/acrnav/tls, readOnly: true}
       - op: add
         path: /spec/template/spec/volumes/-
-        value: {name: tls, secret: {secretName: acrnav-tls, defaultMode: 0440}}
+        value: {name: tls, secret: {secretName: acrnav-tls-learner, defaultMode: 0440}}
   - target:
       kind: Deployment
       name: acrnav-actor
@@ -91,4 +94,4 @@ patches:
         value: {name: tls, mountPath: /etc/acrnav/tls, readOnly: true}
       - op: add
         path: /spec/template/spec/volumes/-
-        value: {name: tls, secret: {secretName: acrnav-tls, defaultMode: 0440}}
+        value: {name: tls, secret: {secretName: acrnav-tls-actor, defaultMode: 0440}}

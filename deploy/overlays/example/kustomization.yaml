@@ -1,67 +1,17 @@
-# Example deployment: namespace acrnav, the image from your registry, 8 actor-workers, bigger
-# volumes, and the shared token from ./token.
+# The example deployment, TLS on every gRPC endpoint with a certificate per component (the
+# default): ../../cluster (namespace acrnav, image, 8 actors, volumes, token) plus
+# ../../components/tls. First create deploy/cluster/token and the TLS Secrets:
 #
+#   head -c 32 /dev/urandom | base64 | tr -d '\n' > deploy/cluster/token
+#   deploy/make-tls-secrets.sh acrnav
 #   kubectl apply -k deploy/overlays/example
 #
-# Create ./token first (it is git-ignored and never shipped: a token in a repository is no
-# secret), e.g.
-#   head -c 32 /dev/urandom | base64 | tr -d '\n' > token
-# `kubectl apply -k` fails without it, and the servers refuse a token under 16 bytes or one that
-# reads as a placeholder (`scripts/validate-deploy.sh` checks the same rule).
+# Client certificates as well: ../example-mtls. No TLS at all: ../example-plaintext.
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 
-namespace: acrnav
-
-# The base labels its own objects; this labels the overlay's (Namespace, Secret) the same way.
-labels:
-  - pairs:
-      app.kubernetes.io/part-of: acrnav
-    includeSelectors: false
-
 resources:
-  - namespace.yaml
-  - ../../base
+  - ../../cluster
 
-images:
-  - name: acrnav
-    newName: registry.example.com/acrnav
-    newTag: "0.1.0"
-
-# The scaling knob. Keep distributed.actors in ./train.toml equal (the actors' pacing divides the
-# learner's budget by distributed.actors).
-replicas:
-  - name: acrnav-actor
-    count: 8
-
-configMapGenerator:
-  - name: acrnav-train
-    behavior: replace
-    files:
-      - train.toml
-
-# Secret acrnav-token, key `token`: mounted at /etc/acrnav/token/token in every pod and passed as
-# --token-file. The mutating RPCs (insert, publish weights, checkpoint) require it.
-secretGenerator:
-  - name: acrnav-token
-    type: Opaque
-    files:
-      - token=token
-
-patches:
-  - target:
-      kind: StatefulSet
-      name: acrnav-replay
-    patch: |-
-      - op: replace
-        path: /spec/volumeClaimTemplates/0/spec/resources/requests/storage
-        value: 20Gi
-  - target:
-      kind: StatefulSet
-      name: acrnav-learner
-    patch: |-
-      - op: replace
-        path: /spec/volumeClaimTemplates/0/spec/resources/requests/storage
-        value: 10Gi
-
-# TLS on every gRPC endpoint: see ../example-tls (this overlay plus ../../components/tls).
+components:
+  - ../../components/tls

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use acrnav_sim::{EnvConfig, Outcome, SimError};
+use acrnav_sim::{Contact, EnvConfig, Outcome, SimError};
 
 use crate::common::{
     arena_toml, assert_close, assert_outcome, clearance, default_config, env, run_until_done,
@@ -218,4 +218,57 @@ fn step_after_the_end_is_an_error_until_reset() {
     assert_eq!(e.info().outcome, Outcome::Running, "outcome after reset");
     let s = step(&mut e, 0.1, 0.0);
     assert_eq!(s.info.step, 1, "stepping works again after reset");
+}
+
+#[test]
+fn a_mover_collision_says_who_closed_the_gap() {
+    // A 6 x 4 m arena, the robot at (-1, 0) facing +x, one mover of radius 0.15 m going back
+    // and forth along `path` at `speed`.
+    let world = |speed: f32, path: &str| {
+        scenario(&arena_toml(
+            6.0,
+            4.0,
+            (-1.0, 0.0),
+            0.0,
+            (2.5, 1.5),
+            &format!(
+                "[[dynamic]]\nradius = 0.15\nspeed = {speed:?}\nmotion = \"back_and_forth\"\nwaypoints = {path}\n"
+            ),
+        ))
+    };
+    // Standing still in the path of a 0.4 m/s mover: run into, standing, the mover's whole speed.
+    let mut e = env(
+        &world(0.4, "[[1.5, 0.0], [-2.5, 0.0]]"),
+        &default_config(),
+        0,
+    );
+    let st = run_until_done(&mut e, 0.0, 0.0, 1000).pop().expect("steps");
+    assert_eq!(st.info.contact, Contact::Mover(0));
+    let i = st.info.impact.expect("a mover collision has an impact");
+    assert!(i.struck() && i.standing, "{i:?}");
+    assert!((i.mover_closing - 0.4).abs() < 1e-3, "{i:?}");
+    assert!(i.robot_closing.abs() < 1e-6, "{i:?}");
+
+    // Driving at 0.5 m/s into a mover crawling across the path at 0.05 m/s: drove into it.
+    let mut e = env(
+        &world(0.05, "[[0.5, 0.1], [0.5, -1.5]]"),
+        &default_config(),
+        0,
+    );
+    let st = run_until_done(&mut e, 0.5, 0.0, 1000).pop().expect("steps");
+    assert_eq!(st.info.contact, Contact::Mover(0));
+    let i = st.info.impact.expect("impact");
+    assert!(!i.struck() && !i.standing, "{i:?}");
+    assert!(
+        i.robot_closing > 0.4 && i.mover_closing.abs() < 0.06,
+        "{i:?}"
+    );
+    assert!((i.robot_speed - 0.5).abs() < 1e-6, "{i:?}");
+
+    // Anything else carries none.
+    let w = scenario(&arena_toml(3.0, 3.0, (0.0, 0.0), 0.0, (-1.0, 1.0), ""));
+    let mut e = env(&w, &default_config(), 0);
+    let st = run_until_done(&mut e, 0.5, 0.0, 1000).pop().expect("steps");
+    assert_eq!(st.info.contact, Contact::Wall);
+    assert!(st.info.impact.is_none());
 }
