@@ -58,16 +58,14 @@ pub struct MoverImpacts {
     pub drove_into_rate: f64,
 }
 
+/// The fraction of `records` for which `f` holds (0 for none).
+fn share(records: &[EpisodeRecord], f: impl Fn(&EpisodeRecord) -> bool) -> f64 {
+    records.iter().filter(|r| f(r)).count() as f64 / records.len().max(1) as f64
+}
+
 impl MoverImpacts {
     fn of(records: &[EpisodeRecord]) -> Self {
-        let n = records.len().max(1) as f64;
-        let count = |f: fn(&Impact) -> bool| {
-            records
-                .iter()
-                .filter(|r| r.impact.as_ref().is_some_and(f))
-                .count() as f64
-                / n
-        };
+        let count = |f: fn(&Impact) -> bool| share(records, |r| r.impact.as_ref().is_some_and(f));
         Self {
             struck_rate: count(Impact::struck),
             standing_rate: count(|i| i.standing),
@@ -119,7 +117,7 @@ impl EvalSummary {
     /// Summarises records.
     pub fn of(records: &[EpisodeRecord]) -> Self {
         let n = records.len().max(1) as f64;
-        let frac = |o: Outcome| records.iter().filter(|r| r.outcome == o).count() as f64 / n;
+        let frac = |o: Outcome| share(records, |r| r.outcome == o);
         let ok: Vec<&EpisodeRecord> = records
             .iter()
             .filter(|r| r.outcome == Outcome::Success)
@@ -131,13 +129,7 @@ impl EvalSummary {
                 ok.iter().map(|r| f(r)).sum::<f64>() / ok.len() as f64
             }
         };
-        let hit = |f: fn(&Contact) -> bool| {
-            records
-                .iter()
-                .filter(|r| r.hit.as_ref().is_some_and(f))
-                .count() as f64
-                / n
-        };
+        let hit = |f: fn(&Contact) -> bool| share(records, |r| r.hit.as_ref().is_some_and(f));
         let mut by_mover: Vec<u32> = Vec::new();
         for r in records {
             if let Some(Contact::Mover(i)) = r.hit {
@@ -159,7 +151,7 @@ impl EvalSummary {
             collisions_by_mover: by_mover,
             mover_impacts: Some(MoverImpacts::of(records)),
             timeout_rate: frac(Outcome::Timeout),
-            spin_rate: records.iter().filter(|r| r.spun).count() as f64 / n,
+            spin_rate: share(records, |r| r.spun),
             mean_success_path: mean(&|r| f64::from(r.path_length)),
             mean_path_efficiency: mean(&|r| {
                 f64::from(r.path_length) / f64::from(r.start_distance.max(1e-6))

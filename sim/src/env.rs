@@ -484,25 +484,32 @@ impl NavEnv {
         }
     }
 
-    /// [`mover_risk`] now, each mover at its average velocity over the last `elapsed` s (its
-    /// centre then is in `mover_before`), the robot at its commanded velocity.
-    fn mover_risk(&self, elapsed: Real) -> Real {
+    /// Mover `i`'s average velocity over the last `elapsed` s (its centre then is in
+    /// `mover_before`); zero when no time passed.
+    fn mover_velocity(&self, i: usize, elapsed: Real) -> Vector2<Real> {
         debug_assert_eq!(self.mover_before.len(), self.movers.len());
         let inv = if elapsed > 0.0 { 1.0 / elapsed } else { 0.0 };
-        let movers = self
-            .movers
-            .iter()
-            .zip(&self.mover_before)
-            .map(|(m, before)| MovingDisk {
-                center: m.center(),
-                velocity: (m.center() - before) * inv,
-                radius: m.radius,
-            });
+        (self.movers[i].center() - self.mover_before[i]) * inv
+    }
+
+    /// The robot's velocity at its current command.
+    fn robot_velocity(&self) -> Vector2<Real> {
         let (s, c) = self.pose.yaw.sin_cos();
+        Vector2::new(c, s) * self.prev_action.v
+    }
+
+    /// [`mover_risk`] now, each mover at its average velocity over the last `elapsed` s, the
+    /// robot at its commanded velocity.
+    fn mover_risk(&self, elapsed: Real) -> Real {
+        let movers = self.movers.iter().enumerate().map(|(i, m)| MovingDisk {
+            center: m.center(),
+            velocity: self.mover_velocity(i, elapsed),
+            radius: m.radius,
+        });
         let r = &self.config.reward;
         mover_risk(
             self.pose.position(),
-            Vector2::new(c, s) * self.prev_action.v,
+            self.robot_velocity(),
             movers,
             self.config.episode.collision_distance,
             r.mover_horizon,
@@ -510,25 +517,17 @@ impl NavEnv {
         )
     }
 
-    /// The [`Impact`] of a collision with mover `i`, `elapsed` s into the step (its centre at
-    /// the step's start is in `mover_before`).
+    /// The [`Impact`] of a collision with mover `i`, `elapsed` s into the step.
     fn impact(&self, i: usize, elapsed: Real) -> Impact {
-        debug_assert_eq!(self.mover_before.len(), self.movers.len());
-        let m = &self.movers[i];
-        let robot = self.pose.position();
-        let to_mover = m.center() - robot;
+        let to_mover = self.movers[i].center() - self.pose.position();
         let n = if to_mover.norm() > 1e-9 {
             to_mover.normalize()
         } else {
             Vector2::zeros()
         };
-        let inv = if elapsed > 0.0 { 1.0 / elapsed } else { 0.0 };
-        let mover_velocity = (m.center() - self.mover_before[i]) * inv;
-        let (s, c) = self.pose.yaw.sin_cos();
-        let robot_velocity = Vector2::new(c, s) * self.prev_action.v;
         Impact {
-            robot_closing: robot_velocity.dot(&n),
-            mover_closing: -mover_velocity.dot(&n),
+            robot_closing: self.robot_velocity().dot(&n),
+            mover_closing: -self.mover_velocity(i, elapsed).dot(&n),
             robot_speed: self.prev_action.v,
             standing: self.prev_action.v <= self.config.reward.slow_speed,
         }
