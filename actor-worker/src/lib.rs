@@ -17,9 +17,21 @@
 //! is counted (`dropped_transitions_total`) and dropped, never retried into a duplicate.
 //!
 //! # Layout
+//! - [`args`]: [`WorkerArgs`] (the flags) and [`WorkerConfig`] (what [`run`] takes).
+//! - [`worker`]: [`run`], on a listener and [`acrnav_ops::Ops`] the caller bound (`main.rs`
+//!   binds them; tests bind port 0 and call it in-process). Server setup is `acrnav_ops::serve`.
 //! - [`collector`]: environments, exploration, the pending batch (no transport).
-//! - [`worker`]: [`worker::WorkerArgs`] (the flags), [`worker::run`] (transports, policy swaps,
-//!   pacing, the monitoring server), [`worker::WorkerStats`].
+//! - `collect`: the collection thread: policy swaps, pacing, the sink.
+//! - `grpc`: the insert stream, the policy watch, the reports.
+//! - [`stats`]: [`WorkerStats`] and the `Monitor` service.
 
+pub mod args;
+mod collect;
 pub mod collector;
+mod grpc;
+pub mod stats;
 pub mod worker;
+
+pub use args::{WorkerArgs, WorkerConfig};
+pub use stats::WorkerStats;
+pub use worker::run;

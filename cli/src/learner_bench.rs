@@ -365,11 +365,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
         tch::set_num_threads(args.threads);
     }
     let base = match &args.config {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            TrainConfig::from_toml_str(&text, &p.display().to_string())?
-        }
+        Some(p) => TrainConfig::load(p)?,
         None => TrainConfig::new(Algo::AcrTd3),
     };
     let configs: Vec<TrainConfig> = args

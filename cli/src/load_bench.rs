@@ -126,9 +126,13 @@ async fn connect(addr: &str) -> Result<Channel> {
         Endpoint::from_shared(acrnav_ops::client::endpoint_uri(addr, false))
             .with_context(|| format!("address `{addr}`"))?,
     );
-    acrnav_ops::client::connect_with_backoff(&endpoint, Some(Duration::from_secs(30)), || false)
-        .await
-        .with_context(|| format!("connecting to {addr}"))
+    acrnav_ops::client::connect_with_backoff(
+        &endpoint,
+        Some(Duration::from_secs(30)),
+        &tokio_util::sync::CancellationToken::new(),
+    )
+    .await
+    .with_context(|| format!("connecting to {addr}"))
 }
 
 async fn get_stats(client: &mut MonitorClient<Channel>) -> Option<Stats> {

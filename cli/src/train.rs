@@ -65,11 +65,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         t
     } else {
         let mut cfg = match &args.config {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                TrainConfig::from_toml_str(&text, &p.display().to_string())?
-            }
+            Some(p) => TrainConfig::load(p)?,
             None => TrainConfig::new(args.algo.unwrap_or(Algo::AcrTd3)),
         };
         if let Some(a) = args.algo {

@@ -11,12 +11,24 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let args = acrnav_learner_service::LearnerArgs::parse();
+    let config = args.to_config()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .build()?;
     rt.block_on(async {
         let shutdown = acrnav_ops::shutdown_signal().context("installing the signal handlers")?;
-        acrnav_learner_service::run(args, shutdown).await
+        let ops = acrnav_ops::Ops::bind(&args.ops)
+            .await
+            .context("TLS, token and side listeners")?;
+        let listener = tokio::net::TcpListener::bind(args.listen)
+            .await
+            .with_context(|| format!("binding {}", args.listen))?;
+        let addr = listener.local_addr().context("reading the bound address")?;
+        if let Some(f) = &args.addr_file {
+            acrnav_learner::fsio::write_atomic(f, addr.to_string().as_bytes())
+                .with_context(|| format!("writing the address file {}", f.display()))?;
+        }
+        acrnav_learner_service::run(config, listener, ops, shutdown).await
     })
 }

@@ -242,6 +242,12 @@ impl TrainConfig {
         Ok(cfg)
     }
 
+    /// Reads and parses the TOML file `path` (errors name it).
+    pub fn load(path: &Path) -> Result<Self, LearnerError> {
+        let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
     /// Range checks of every section.
     pub fn validate(&self) -> Result<(), LearnerError> {
         self.agent.validate()?;
@@ -450,9 +456,7 @@ impl Trainer {
 
     /// Continues the run in `dir` from its checkpoint.
     pub fn resume(dir: &Path) -> Result<Self, LearnerError> {
-        let cfg_path = dir.join("config.toml");
-        let text = std::fs::read_to_string(&cfg_path).map_err(io_err(&cfg_path))?;
-        let cfg = TrainConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
+        let cfg = TrainConfig::load(&dir.join("config.toml"))?;
         let ck = checkpoint_dir(dir);
         let ck = ck.newest()?.ok_or_else(|| LearnerError::Checkpoint {
             path: ck.path().display().to_string(),

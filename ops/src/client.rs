@@ -6,6 +6,7 @@
 use std::time::Duration;
 
 use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
 use tonic::transport::{Channel, Endpoint};
 use tracing::debug;
 
@@ -92,12 +93,12 @@ fn random_unit() -> f64 {
 }
 
 /// Connects, retrying with exponential backoff ([`FIRST_BACKOFF`] doubling to
-/// [`MAX_BACKOFF`], each pause [`jittered`]) until it succeeds, `max_wait` has passed (`None` = no limit) or `stop()`
-/// returns true. At least one attempt is made.
+/// [`MAX_BACKOFF`], each pause [`jittered`]) until it succeeds, `max_wait` has passed (`None` =
+/// no limit) or `stop` is cancelled. At least one attempt is made.
 pub async fn connect_with_backoff(
     endpoint: &Endpoint,
     max_wait: Option<Duration>,
-    stop: impl Fn() -> bool,
+    stop: &CancellationToken,
 ) -> Result<Channel, ConnectError> {
     let uri = endpoint.uri().to_string();
     let start = Instant::now();
@@ -119,18 +120,19 @@ pub async fn connect_with_backoff(
                 last_error,
             });
         }
-        // Sleep in slices so a stop request is seen quickly.
-        let until = Instant::now() + jittered(wait, random_unit());
-        while Instant::now() < until {
-            if stop() {
-                return Err(ConnectError::Stopped { uri });
-            }
-            tokio::time::sleep(Duration::from_millis(50).min(wait)).await;
-        }
-        if stop() {
+        if !pause(stop, jittered(wait, random_unit())).await {
             return Err(ConnectError::Stopped { uri });
         }
         wait = (wait * 2).min(MAX_BACKOFF);
+    }
+}
+
+/// Sleeps for `d` unless `stop` is cancelled first: `true` when the sleep ran out, `false` when
+/// the caller should stop (the retry pause of every client loop).
+pub async fn pause(stop: &CancellationToken, d: Duration) -> bool {
+    tokio::select! {
+        () = stop.cancelled() => false,
+        () = tokio::time::sleep(d) => !stop.is_cancelled(),
     }
 }
 
@@ -170,14 +172,26 @@ mod tests {
             .unwrap()
             .port();
         let e = configure(Endpoint::from_shared(format!("http://127.0.0.1:{port}")).unwrap());
-        let err = connect_with_backoff(&e, Some(Duration::from_millis(300)), || false)
+        let never = CancellationToken::new();
+        let err = connect_with_backoff(&e, Some(Duration::from_millis(300)), &never)
             .await
             .unwrap_err();
         assert!(
             matches!(err, ConnectError::Unreachable { attempts, .. } if attempts >= 2),
             "{err}"
         );
-        let err = connect_with_backoff(&e, None, || true).await.unwrap_err();
+        let stopped = CancellationToken::new();
+        stopped.cancel();
+        let err = connect_with_backoff(&e, None, &stopped).await.unwrap_err();
+        assert!(matches!(err, ConnectError::Stopped { .. }), "{err}");
+        // A stop while it waits between attempts ends the wait at once.
+        let stop = CancellationToken::new();
+        let later = stop.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(150)).await;
+            later.cancel();
+        });
+        let err = connect_with_backoff(&e, None, &stop).await.unwrap_err();
         assert!(matches!(err, ConnectError::Stopped { .. }), "{err}");
     }
 }

@@ -45,4 +45,26 @@ pub enum OpsError {
         /// The parser's error.
         reason: String,
     },
+    /// An I/O operation on a listener or socket failed.
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The gRPC server failed.
+    #[error("gRPC server: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    /// The reflection service could not be built.
+    #[error("gRPC reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    /// A server task panicked or was cancelled.
+    #[error("{what} failed: {reason}")]
+    Task {
+        /// The task.
+        what: &'static str,
+        /// The panic message or cancellation.
+        reason: String,
+    },
 }

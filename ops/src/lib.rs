@@ -25,6 +25,8 @@
 //! - [`limits`]: connections per server and per peer address, streams per connection;
 //!   [`incoming`], the accepted-connection stream every server serves from.
 //! - [`certs`]: a private CA and server certificate ([`certs::generate`], `acrnav certs`).
+//! - [`serve`]: one server's life, [`serve::Serving`]: health, reflection, side listeners,
+//!   `NOT_SERVING` at shutdown, a bounded drain.
 //! - [`error`]: the crate's error, [`OpsError`].
 //! - [`reflection`]: the reflection service of a server, advertising only what it serves.
 //! - [`shutdown_signal`]: Ctrl-C / SIGTERM handlers, registered before the server starts.
@@ -35,6 +37,7 @@ pub mod error;
 pub mod limits;
 pub mod metrics;
 pub mod security;
+pub mod serve;
 
 use std::net::SocketAddr;
 

@@ -57,7 +57,12 @@ pub async fn connect(
     security: &Security,
 ) -> Result<Channel, ClientError> {
     let endpoint = security.endpoint(addr)?;
-    Ok(acrnav_ops::client::connect_with_backoff(&endpoint, Some(max_wait), || false).await?)
+    Ok(acrnav_ops::client::connect_with_backoff(
+        &endpoint,
+        Some(max_wait),
+        &tokio_util::sync::CancellationToken::new(),
+    )
+    .await?)
 }
 
 /// A `Replay` client on a new connection (see [`connect_with_backoff`]), with message limits

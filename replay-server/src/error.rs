@@ -52,12 +52,6 @@ pub enum ServerError {
     /// TLS, the token or a side listener could not be set up.
     #[error(transparent)]
     Ops(#[from] acrnav_ops::OpsError),
-    /// The gRPC server failed.
-    #[error("gRPC server: {0}")]
-    Transport(#[from] tonic::transport::Error),
-    /// The reflection service could not be built.
-    #[error("gRPC reflection: {0}")]
-    Reflection(#[from] tonic_reflection::server::Error),
     /// A background task or thread panicked or was cancelled.
     #[error("{what} failed: {reason}")]
     Task {

@@ -87,10 +87,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use acrnav_ops::Ops;
-use acrnav_proto::v1::monitor_server::MonitorServer;
+use acrnav_ops::serve::Serving;
 use acrnav_proto::v1::replay_server::ReplayServer;
 use tokio::net::TcpListener;
-use tonic_health::ServingStatus;
 use tracing::{info, warn};
 
 pub use cli::Cli;
@@ -167,23 +166,6 @@ async fn serve(
     })
     .max_decoding_message_size(max)
     .max_encoding_message_size(max);
-    let monitor = MonitorServer::new(MonitorService {
-        shared: Arc::clone(shared),
-    });
-    let (health, health_service) = tonic_health::server::health_reporter();
-    for name in [
-        "",
-        acrnav_proto::v1::replay_server::SERVICE_NAME,
-        acrnav_proto::v1::monitor_server::SERVICE_NAME,
-    ] {
-        health
-            .set_service_status(name, ServingStatus::Serving)
-            .await;
-    }
-    let reflection = acrnav_ops::reflection(&[
-        acrnav_proto::v1::replay_server::SERVICE_NAME,
-        acrnav_proto::v1::monitor_server::SERVICE_NAME,
-    ])?;
 
     let mut tasks = tokio::task::JoinSet::new();
     let ticker = Arc::clone(shared);
@@ -200,79 +182,35 @@ async fn serve(
         tasks.spawn(checkpoint::periodic(Arc::clone(shared)));
     }
 
-    let token = shared.shutdown.clone();
-    // Windows far above h2's 64 KiB default: one 256-transition batch is ~94 KB.
-    let side = ops.spawn_side_servers(
+    // The shutdown token ends the open streams with UNAVAILABLE and the background tasks.
+    let mut serving = Serving::start(
+        ops,
+        listener,
+        &[acrnav_proto::v1::replay_server::SERVICE_NAME],
         MonitorService {
             shared: Arc::clone(shared),
         },
-        health_service.clone(),
-        &token,
-    );
-    let server = ops
-        .security
-        .server(shared.local_addr)?
-        .add_service(health_service)
-        .add_service(reflection)
-        .add_service(replay)
-        .add_service(monitor)
-        .serve_with_incoming_shutdown(
-            acrnav_ops::incoming(listener),
-            token.clone().cancelled_owned(),
-        );
-    let mut server = tokio::spawn(server);
+        &shared.shutdown,
+        |router| router.add_service(replay),
+    )
+    .await?;
     info!(
         addr = %shared.local_addr,
         obs_dim = cfg.obs_dim,
         act_dim = cfg.act_dim,
         capacity = cfg.capacity,
         shm = if cfg.shm.enabled { cfg.shm.run.as_str() } else { "off" },
-        tls = ops.security.serves_tls(),
-        token = ops.security.has_token(),
         "replay server listening"
     );
 
-    let early = tokio::select! {
-        () = shutdown => None,
-        r = &mut server => Some(r),
-    };
+    tokio::select! {
+        () = shutdown => {}
+        () = serving.ended() => {}
+    }
     info!("replay server shutting down");
-    for name in [
-        "",
-        acrnav_proto::v1::replay_server::SERVICE_NAME,
-        acrnav_proto::v1::monitor_server::SERVICE_NAME,
-    ] {
-        health
-            .set_service_status(name, ServingStatus::NotServing)
-            .await;
-    }
-    token.cancel();
-    let result = match early {
-        Some(r) => r,
-        None => {
-            let grace = Duration::from_secs_f64(cfg.shutdown_grace_s);
-            match tokio::time::timeout(grace, &mut server).await {
-                Ok(r) => r,
-                Err(_) => {
-                    warn!(
-                        ?grace,
-                        "open connections did not close in time; dropping them"
-                    );
-                    server.abort();
-                    Ok(Ok(()))
-                }
-            }
-        }
-    };
+    let result = serving
+        .shut_down(Duration::from_secs_f64(cfg.shutdown_grace_s))
+        .await;
     while tasks.join_next().await.is_some() {}
-    for t in side {
-        let _ = t.await;
-    }
-    match result {
-        Ok(r) => r.map_err(ServerError::from),
-        Err(e) => Err(ServerError::Task {
-            what: "gRPC server",
-            reason: e.to_string(),
-        }),
-    }
+    Ok(result?)
 }

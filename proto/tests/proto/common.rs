@@ -1,7 +1,5 @@
 //! Batches whose values encode their position, so any row can be checked field by field.
 
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use acrnav_proto::v1;
 
 pub const OD: usize = 3;
@@ -67,17 +65,7 @@ pub fn batch(first: usize, n: usize) -> v1::TransitionBatch {
 
 /// An iceoryx2 run name no other test (or test process) uses.
 pub fn unique_run(tag: &str) -> String {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    format!(
-        "test-proto-{}-{}-{tag}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
+    acrnav_test_support::unique_run("proto", tag)
 }
 
-/// Uniform `f32` in `[lo, hi)`, drawn through an integer: proptest's own float range sampler
-/// trips a debug assertion on some seeds (`self.low - result < initial.step`, float_samplers.rs).
-pub fn f32_in(lo: f32, hi: f32) -> impl proptest::strategy::Strategy<Value = f32> + Clone {
-    use proptest::strategy::Strategy as _;
-    (0u32..1 << 20).prop_map(move |k| lo + (hi - lo) * (k as f32 / (1u32 << 20) as f32))
-}
+pub use acrnav_test_support::f32_in;

@@ -136,9 +136,4 @@ pub fn bits(values: &[Real]) -> Vec<u32> {
     values.iter().map(|v| v.to_bits()).collect()
 }
 
-/// Uniform `f32` in `[lo, hi)`, drawn through an integer: proptest's own float range sampler
-/// trips a debug assertion on some seeds (`self.low - result < initial.step`, float_samplers.rs).
-pub fn f32_in(lo: f32, hi: f32) -> impl proptest::strategy::Strategy<Value = f32> + Clone {
-    use proptest::strategy::Strategy as _;
-    (0u32..1 << 20).prop_map(move |k| lo + (hi - lo) * (k as f32 / (1u32 << 20) as f32))
-}
+pub use acrnav_test_support::f32_in;

@@ -1,0 +1,301 @@
+//! The collection thread: policy swaps (iceoryx2 or the gRPC slot), pacing by the learner's
+//! update count ([`Pace`]), stepping the [`Collector`], and handing full batches to the sink
+//! (the iceoryx2 publisher, or the gRPC insert stream's channel).
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use acrnav_learner::PolicyNet;
+use acrnav_learner::train::Transport;
+use acrnav_proto::shm::{BatchInfo, ShmLimits, ShmPolicySubscriber, ShmTransitionPublisher};
+use acrnav_proto::v1::{EpisodeSummary, Outcome as PbOutcome, TransitionBatch};
+use acrnav_sim::{EnvConfig, Outcome, Scenario};
+use anyhow::Context as _;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+use tracing::warn;
+
+use crate::collector::{ACT_DIM, Collector, PendingBatch};
+use crate::grpc::PolicySlot;
+use crate::stats::WorkerStats;
+
+/// The update-to-data ratio enforced at the actor.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Pace {
+    pub(crate) warmup: u64,
+    pub(crate) updates_per_step: f64,
+    pub(crate) actors: u64,
+    pub(crate) max_ahead: u64,
+}
+
+impl Pace {
+    /// Environment steps this actor may have taken once the learner has done `learner_step`
+    /// updates, with `active` actors sharing the budget (0 = unknown: `distributed.actors`).
+    pub(crate) fn allowed(&self, learner_step: u64, active: u64) -> u64 {
+        if self.updates_per_step <= 0.0 {
+            return u64::MAX;
+        }
+        let actors = if active > 0 { active } else { self.actors };
+        let paid = (learner_step as f64 / (self.updates_per_step * actors as f64)) as u64;
+        self.warmup / actors + paid + self.max_ahead
+    }
+}
+
+/// Everything the collection thread runs with.
+pub(crate) struct LoopArgs {
+    pub(crate) run: String,
+    pub(crate) actor_index: u32,
+    pub(crate) actor_id: String,
+    pub(crate) transport: Transport,
+    pub(crate) limits: ShmLimits,
+    pub(crate) scenario: Arc<Scenario>,
+    pub(crate) env_cfg: Arc<EnvConfig>,
+    pub(crate) envs: usize,
+    pub(crate) seed: u64,
+    pub(crate) noise: f32,
+    pub(crate) batch_transitions: usize,
+    pub(crate) obs_dim: usize,
+    pub(crate) pace: Pace,
+    pub(crate) max_env_steps: u64,
+    pub(crate) stats: Arc<WorkerStats>,
+    pub(crate) stop: CancellationToken,
+    pub(crate) slot: Arc<PolicySlot>,
+    pub(crate) batch_tx: Option<mpsc::Sender<TransitionBatch>>,
+}
+
+enum Sink {
+    Shm(ShmTransitionPublisher),
+    Grpc(mpsc::Sender<TransitionBatch>),
+}
+
+/// The collection thread's body: until `stop` or `max_env_steps`, then the last partial batch.
+pub(crate) fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
+    let mut collector = Collector::new(
+        a.scenario.clone(),
+        a.env_cfg.clone(),
+        a.envs,
+        a.seed,
+        a.noise,
+    )
+    .map_err(|e| anyhow::anyhow!("creating the environments: {e}"))?;
+    anyhow::ensure!(
+        collector.obs_dim() == a.obs_dim,
+        "the scenario gives {}-float observations, the config {}",
+        collector.obs_dim(),
+        a.obs_dim
+    );
+    // Room for one vector step beyond the batch size.
+    let max_batch = a.batch_transitions + a.envs;
+    let (mut sink, shm_policy) = match a.transport {
+        Transport::Grpc => (Sink::Grpc(a.batch_tx.clone().expect("gRPC sender")), None),
+        _ => {
+            let publisher = ShmTransitionPublisher::new(
+                &a.run,
+                a.actor_index,
+                max_batch,
+                a.obs_dim,
+                ACT_DIM,
+                &a.limits,
+            )
+            .context("opening the shared-memory transitions service")?;
+            let policy =
+                ShmPolicySubscriber::new(&a.run, &format!("{}-policy", a.actor_id), &a.limits)
+                    .context("opening the shared-memory policy service")?;
+            (Sink::Shm(publisher), Some(policy))
+        }
+    };
+    let mut policy: Option<PolicyNet> = None;
+    let mut seq = 0u64;
+    let mut last_policy_poll = Instant::now() - Duration::from_secs(1);
+    while !a.stop.is_cancelled() {
+        // New policy?
+        let incoming = match &shm_policy {
+            Some(sub) if last_policy_poll.elapsed() >= Duration::from_millis(5) => {
+                last_policy_poll = Instant::now();
+                match sub.latest() {
+                    Ok(p) => p.map(|(h, bytes)| (h.version, h.learner_step, bytes)),
+                    Err(e) => {
+                        warn!(error = %e, "reading the policy service failed");
+                        None
+                    }
+                }
+            }
+            Some(_) => None,
+            None => a.slot.latest.lock().expect("slot").take(),
+        };
+        if let Some((version, step, bytes)) = incoming
+            && version > a.stats.policy_version.load(Ordering::Relaxed)
+        {
+            {
+                match PolicyNet::from_bytes(&bytes, &format!("policy v{version}")).and_then(|p| {
+                    if p.layout().obs_dim() == a.obs_dim {
+                        Ok(p)
+                    } else {
+                        Err(acrnav_learner::LearnerError::Input(format!(
+                            "policy v{version} expects {}-float observations, this actor has {}",
+                            p.layout().obs_dim(),
+                            a.obs_dim
+                        )))
+                    }
+                }) {
+                    Ok(p) => {
+                        policy = Some(p);
+                        a.stats.policy_version.store(version, Ordering::Relaxed);
+                        a.stats.learner_step.store(step, Ordering::Relaxed);
+                        a.stats.policy_updates.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(e) => {
+                        a.stats.bad_policies.fetch_add(1, Ordering::Relaxed);
+                        warn!(error = %e, "refused a policy");
+                    }
+                }
+            }
+        }
+        // Pacing.
+        let learner_step = a.stats.learner_step.load(Ordering::Relaxed);
+        let active = a.stats.active_actors.load(Ordering::Relaxed);
+        if collector.env_steps() >= a.pace.allowed(learner_step, active) {
+            a.stats.paced_waits.fetch_add(1, Ordering::Relaxed);
+            std::thread::sleep(Duration::from_millis(2));
+            continue;
+        }
+        if a.max_env_steps > 0 && collector.env_steps() >= a.max_env_steps {
+            break;
+        }
+        collector
+            .step(policy.as_ref())
+            .map_err(|e| anyhow::anyhow!("stepping the environments: {e}"))?;
+        a.stats
+            .env_steps
+            .store(collector.env_steps(), Ordering::Relaxed);
+        if collector.pending.len() >= a.batch_transitions {
+            send(&mut sink, &mut collector.pending, a, &mut seq)?;
+        }
+    }
+    if !collector.pending.is_empty() {
+        send(&mut sink, &mut collector.pending, a, &mut seq)?;
+    }
+    Ok(())
+}
+
+fn send(sink: &mut Sink, b: &mut PendingBatch, a: &LoopArgs, seq: &mut u64) -> anyhow::Result<()> {
+    let count = b.len() as u64;
+    let version = a.stats.policy_version.load(Ordering::Relaxed);
+    for e in &b.episodes {
+        a.stats.record_episode(e.outcome, e.spinning);
+    }
+    a.stats.sent.fetch_add(count, Ordering::Relaxed);
+    a.stats.batches.fetch_add(1, Ordering::Relaxed);
+    match sink {
+        Sink::Shm(p) => {
+            let mut info = BatchInfo {
+                policy_version: version,
+                ..BatchInfo::default()
+            };
+            for e in &b.episodes {
+                match e.outcome {
+                    Outcome::Success => info.episodes_success += 1,
+                    Outcome::Collision => info.episodes_collision += 1,
+                    _ => info.episodes_timeout += 1,
+                }
+                info.episodes_spinning += u32::from(e.spinning);
+                info.episode_return_sum += f64::from(e.episode_return);
+            }
+            let t = acrnav_replay::TransitionsRef {
+                obs: &b.obs,
+                actions: &b.actions,
+                rewards: &b.rewards,
+                next_obs: &b.next_obs,
+                terminated: &b.terminated,
+                truncated: &b.truncated,
+            };
+            match p.publish_transitions(&t, &info) {
+                Ok(_) => {
+                    a.stats.acked.fetch_add(count, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    a.stats.dropped.fetch_add(count, Ordering::Relaxed);
+                    warn!(error = %e, "publishing a batch failed");
+                }
+            }
+        }
+        Sink::Grpc(tx) => {
+            let msg = TransitionBatch {
+                obs_dim: a.obs_dim as u32,
+                act_dim: ACT_DIM as u32,
+                count: count as u32,
+                obs: std::mem::take(&mut b.obs),
+                actions: std::mem::take(&mut b.actions),
+                rewards: std::mem::take(&mut b.rewards),
+                next_obs: std::mem::take(&mut b.next_obs),
+                terminated: std::mem::take(&mut b.terminated),
+                truncated: std::mem::take(&mut b.truncated),
+                actor_id: a.actor_id.clone(),
+                policy_version: version,
+                seq: *seq,
+                episodes: b
+                    .episodes
+                    .iter()
+                    .map(|e| EpisodeSummary {
+                        outcome: match e.outcome {
+                            Outcome::Success => PbOutcome::Success,
+                            Outcome::Collision => PbOutcome::Collision,
+                            _ => PbOutcome::Timeout,
+                        } as i32,
+                        episode_return: e.episode_return,
+                        length: e.length,
+                        spinning: e.spinning,
+                    })
+                    .collect(),
+            };
+            // Backpressure: wait while the stream is full, but give up when stopping.
+            let mut msg = Some(msg);
+            while let Some(m) = msg.take() {
+                match tx.try_send(m) {
+                    Ok(()) => {}
+                    Err(mpsc::error::TrySendError::Full(m)) => {
+                        if a.stop.is_cancelled() {
+                            a.stats.dropped.fetch_add(count, Ordering::Relaxed);
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_millis(1));
+                        msg = Some(m);
+                    }
+                    Err(mpsc::error::TrySendError::Closed(_)) => {
+                        a.stats.dropped.fetch_add(count, Ordering::Relaxed);
+                        anyhow::bail!("the gRPC sender has stopped");
+                    }
+                }
+            }
+        }
+    }
+    *seq += 1;
+    b.clear();
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pace_allows_warmup_then_follows_the_learner() {
+        let p = Pace {
+            warmup: 10_000,
+            updates_per_step: 0.5,
+            actors: 2,
+            max_ahead: 100,
+        };
+        assert_eq!(p.allowed(0, 0), 5_100);
+        // 1000 updates pay for 2000 env steps, 1000 per actor.
+        assert_eq!(p.allowed(1_000, 0), 6_100);
+        // Four actors reported active (a Deployment scaled up): the budget is re-divided.
+        assert_eq!(p.allowed(1_000, 4), 2_500 + 500 + 100);
+        let off = Pace {
+            updates_per_step: 0.0,
+            ..p
+        };
+        assert_eq!(off.allowed(0, 0), u64::MAX);
+    }
+}

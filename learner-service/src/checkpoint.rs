@@ -1,0 +1,40 @@
+//! The learner's checkpoint: `<out>/learner/` (agent weights and optimiser moments,
+//! `learner.json`), written as one set and found again at start.
+
+use acrnav_learner::Agent;
+use acrnav_learner::fsio;
+use anyhow::Context as _;
+use tracing::warn;
+
+use crate::state::LearnerState;
+
+/// The file that completes a learner checkpoint set (written last).
+pub(crate) const LEARNER_STATE: &str = "learner.json";
+
+/// `<out>/learner/`, a set marked complete by [`LEARNER_STATE`].
+pub(crate) fn checkpoint_dir(out: &std::path::Path) -> fsio::CheckpointDir {
+    fsio::CheckpointDir::new(out.join("learner"), LEARNER_STATE)
+}
+
+/// The newest complete checkpoint (`<out>/learner/`, else `<out>/learner.old/` after a crash
+/// inside the swap); `None` when there is none. A checkpoint that exists but cannot be read is
+/// an error naming the file: the learner does not start over from scratch on top of it.
+pub(crate) fn load_checkpoint(
+    out: &std::path::Path,
+) -> anyhow::Result<Option<(Agent, LearnerState)>> {
+    let ck = checkpoint_dir(out);
+    let Some(dir) = ck.newest()? else {
+        return Ok(None);
+    };
+    if dir != ck.path() {
+        warn!(dir = %dir.display(), "using the previous checkpoint (the newest was not complete)");
+    }
+    let agent = Agent::load(&dir)
+        .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
+    let path = dir.join(LEARNER_STATE);
+    let state: LearnerState = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", path.display()))?;
+    Ok(Some((agent, state)))
+}

@@ -1,0 +1,151 @@
+//! The learner's replay clients: the sampling stream that feeds the update thread, and the poll
+//! of which actors the replay-server saw inserting.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use acrnav_ops::client::pause;
+use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_proto::v1::replay_client::ReplayClient;
+use acrnav_proto::v1::{SampleStreamRequest, SampledBatch, StatsRequest};
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, warn};
+
+use crate::state::{ACTIVE_ACTOR_WINDOW, Inserters, Shared};
+
+/// How often the learner asks the replay-server which actors inserted transitions lately.
+const INSERTERS_POLL: Duration = Duration::from_secs(2);
+
+/// Polls the replay-server's `Monitor/GetStats` every [`INSERTERS_POLL`] for the actors it saw
+/// inserting within [`ACTIVE_ACTOR_WINDOW`] (see [`crate::state::count_active`]); reconnects with backoff.
+pub(crate) async fn inserters_loop(
+    security: Arc<acrnav_ops::Security>,
+    addr: String,
+    shared: Arc<Shared>,
+    stop: CancellationToken,
+) {
+    let Ok(endpoint) = security.endpoint(&addr) else {
+        return; // sample_loop reports the bad address
+    };
+    while !stop.is_cancelled() {
+        let Ok(channel) = acrnav_ops::client::connect_with_backoff(&endpoint, None, &stop).await
+        else {
+            return;
+        };
+        let mut client = MonitorClient::new(security.channel(channel));
+        while !stop.is_cancelled() {
+            let stats = tokio::select! {
+                () = stop.cancelled() => return,
+                stats = client.get_stats(StatsRequest {}) => stats,
+            };
+            match stats {
+                Ok(r) => {
+                    let window = ACTIVE_ACTOR_WINDOW.as_secs_f64();
+                    let ids = r
+                        .into_inner()
+                        .actors
+                        .into_iter()
+                        .filter(|a| a.seconds_since_seen <= window)
+                        .map(|a| a.actor_id)
+                        .collect();
+                    *shared
+                        .inserters
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(Inserters {
+                        at: Instant::now(),
+                        ids,
+                    });
+                }
+                Err(status) => {
+                    debug!(%status, "replay-server stats unavailable; actors count by reports alone");
+                    break;
+                }
+            }
+            if !pause(&stop, INSERTERS_POLL).await {
+                return;
+            }
+        }
+        if !pause(&stop, INSERTERS_POLL).await {
+            return;
+        }
+    }
+}
+
+/// Keeps a `Replay.SampleStream` of `batch_size` batches (`prefetch` in flight) open and hands
+/// each batch to the update thread through `tx`; reconnects with backoff until `stop`.
+pub(crate) async fn sample_loop(
+    security: Arc<acrnav_ops::Security>,
+    addr: String,
+    batch_size: u32,
+    prefetch: u32,
+    tx: std::sync::mpsc::SyncSender<SampledBatch>,
+    shared: Arc<Shared>,
+    stop: CancellationToken,
+) {
+    let endpoint = match security.endpoint(&addr) {
+        Ok(e) => e,
+        Err(e) => {
+            warn!(%addr, error = %e, "cannot connect to the replay-server");
+            return;
+        }
+    };
+    while !stop.is_cancelled() {
+        let channel = match acrnav_ops::client::connect_with_backoff(&endpoint, None, &stop).await {
+            Ok(c) => security.channel(c),
+            Err(e) => {
+                debug!(%addr, error = %e, "stopped connecting to the replay-server");
+                return;
+            }
+        };
+        let mut client =
+            ReplayClient::new(channel).max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
+        let mut stream = match client
+            .sample_stream(SampleStreamRequest {
+                batch_size,
+                prefetch,
+                max_batches: 0,
+            })
+            .await
+        {
+            Ok(s) => s.into_inner(),
+            Err(status) => {
+                shared.sample_errors.fetch_add(1, Ordering::Relaxed);
+                if status.code() == tonic::Code::Unauthenticated {
+                    tracing::error!(%status, "the replay-server refused our token; retrying in 5 s");
+                    pause(&stop, Duration::from_secs(5)).await;
+                } else {
+                    debug!(%status, "sample stream refused; retrying");
+                    pause(&stop, Duration::from_millis(500)).await;
+                }
+                continue;
+            }
+        };
+        loop {
+            let next = tokio::select! {
+                () = stop.cancelled() => return,
+                next = stream.message() => next,
+            };
+            match next {
+                Ok(Some(b)) => {
+                    shared
+                        .replay_inserted
+                        .store(b.total_inserted, Ordering::Relaxed);
+                    // The update thread drains the channel; block this task, not the runtime.
+                    let tx = tx.clone();
+                    match tokio::task::spawn_blocking(move || tx.send(b).is_ok()).await {
+                        Ok(true) => {}
+                        _ => return,
+                    }
+                }
+                Ok(None) => break,
+                Err(status) => {
+                    shared.sample_errors.fetch_add(1, Ordering::Relaxed);
+                    warn!(%status, "sample stream failed; reconnecting");
+                    break;
+                }
+            }
+        }
+        pause(&stop, Duration::from_millis(200)).await;
+    }
+}

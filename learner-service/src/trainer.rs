@@ -1,0 +1,236 @@
+//! The update thread: batches from the sampler in, updates, policies published (a watch channel
+//! for the gRPC streams, iceoryx2 for this host), metrics logged, checkpoints written.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use acrnav_learner::fsio;
+use acrnav_learner::train::TrainConfig;
+use acrnav_learner::{Agent, TensorBatch, UpdateStats};
+use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
+use acrnav_proto::v1::{PolicyWeights, SampledBatch};
+use anyhow::Context as _;
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, warn};
+
+use crate::checkpoint::{LEARNER_STATE, checkpoint_dir};
+use crate::state::{ACT_DIM, LearnerState, Shared};
+
+/// The update thread's state; [`TrainThread::run`] is its body, until `stop`, `max_updates` or
+/// the sampler's end, always finishing with a publish and a checkpoint.
+pub(crate) struct TrainThread {
+    pub(crate) agent: Agent,
+    pub(crate) cfg: TrainConfig,
+    pub(crate) obs_dim: usize,
+    pub(crate) shared: Arc<Shared>,
+    pub(crate) policy_tx: watch::Sender<Option<Arc<PolicyWeights>>>,
+    pub(crate) stop: CancellationToken,
+    pub(crate) batches: std::sync::mpsc::Receiver<SampledBatch>,
+    pub(crate) out: PathBuf,
+    pub(crate) shm: Option<(String, ShmLimits)>,
+    pub(crate) max_updates: u64,
+    pub(crate) checkpoint_every: Duration,
+}
+
+impl TrainThread {
+    pub(crate) fn run(mut self) -> anyhow::Result<()> {
+        let shm = match &self.shm {
+            Some((run, limits)) => Some(
+                ShmPolicyPublisher::new(run, "learner", limits)
+                    .context("opening the shared-memory policy service")?,
+            ),
+            None => None,
+        };
+        let current = self.policy_tx.borrow().clone();
+        if let Some(p) = &shm
+            && let Some(w) = current
+        {
+            p.publish(
+                w.version,
+                w.learner_step,
+                w.obs_dim,
+                w.act_dim,
+                &w.safetensors,
+            )?;
+        }
+        let metrics_path = self.out.join("learner-metrics.jsonl");
+        let mut metrics = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&metrics_path)
+            .with_context(|| format!("opening {}", metrics_path.display()))?;
+        let mut last_ck = Instant::now();
+        let mut last_log = Instant::now();
+        let mut window: Vec<UpdateStats> = Vec::new();
+        let mut last_conn = Instant::now();
+        loop {
+            if self.stop.is_cancelled() {
+                break;
+            }
+            let updates = self.shared.updates.load(Ordering::Relaxed);
+            if self.max_updates > 0 && updates >= self.max_updates {
+                break;
+            }
+            if let Some(p) = &shm
+                && last_conn.elapsed() >= Duration::from_millis(200)
+            {
+                last_conn = Instant::now();
+                let _ = p.update_connections();
+            }
+            let waited = Instant::now();
+            let b = match self.batches.recv_timeout(Duration::from_millis(100)) {
+                Ok(b) => b,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            };
+            self.shared
+                .waiting_ns
+                .fetch_add(waited.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            if b.obs_dim as usize != self.obs_dim || b.act_dim != ACT_DIM {
+                self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
+                warn!(
+                    obs_dim = b.obs_dim,
+                    act_dim = b.act_dim,
+                    "batch of the wrong dimensions"
+                );
+                continue;
+            }
+            let batch = match TensorBatch::from_slices(
+                &b.obs,
+                &b.actions,
+                &b.rewards,
+                &b.next_obs,
+                &b.terminated,
+                self.obs_dim,
+            ) {
+                Ok(t) => t,
+                Err(e) => {
+                    self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
+                    warn!(error = %e, "refused a batch");
+                    continue;
+                }
+            };
+            self.shared.batches.fetch_add(1, Ordering::Relaxed);
+            let stats = self.agent.update(&batch);
+            let updates = self.shared.updates.fetch_add(1, Ordering::Relaxed) + 1;
+            self.record(&stats);
+            window.push(stats);
+            if updates.is_multiple_of(self.cfg.distributed.publish_every) {
+                self.publish(shm.as_ref())?;
+            }
+            if last_log.elapsed() >= Duration::from_secs(5) {
+                last_log = Instant::now();
+                self.log(&mut metrics, &window)?;
+                window.clear();
+            }
+            if !self.checkpoint_every.is_zero() && last_ck.elapsed() >= self.checkpoint_every {
+                last_ck = Instant::now();
+                // Training goes on; the previous checkpoint stays in place.
+                if let Err(e) = self.checkpoint() {
+                    self.shared
+                        .checkpoint_failures
+                        .fetch_add(1, Ordering::Relaxed);
+                    warn!(
+                        error = format!("{e:#}"),
+                        "checkpoint failed; the previous one is kept"
+                    );
+                }
+            }
+        }
+        if self.shared.updates.load(Ordering::Relaxed) > 0 {
+            self.publish(shm.as_ref())?;
+        }
+        self.checkpoint()?;
+        Ok(())
+    }
+
+    fn record(&self, s: &UpdateStats) {
+        let mut l = self.shared.losses.lock().expect("losses");
+        l.critic = s.critic_loss;
+        l.q_mean = s.q_mean;
+        l.actor = s.actor_loss.or(l.actor);
+        l.actor_q = s.actor_q_loss.or(l.actor_q);
+        l.smooth = s.acr_smooth.or(l.smooth);
+        l.obstacle = s.acr_obstacle.or(l.obstacle);
+        l.boundary = s.acr_boundary.or(l.boundary);
+        l.alpha = s.alpha.or(l.alpha);
+    }
+
+    fn publish(&self, shm: Option<&ShmPolicyPublisher>) -> anyhow::Result<()> {
+        let bytes = self.agent.policy_bytes()?;
+        let version = self.shared.version.fetch_add(1, Ordering::Relaxed) + 1;
+        let step = self.shared.updates.load(Ordering::Relaxed);
+        if let Some(p) = shm
+            && let Err(e) = p.publish(version, step, self.obs_dim as u32, ACT_DIM, &bytes)
+        {
+            warn!(error = %e, "publishing the policy over shared memory failed");
+        }
+        self.policy_tx.send_replace(Some(Arc::new(PolicyWeights {
+            version,
+            learner_step: step,
+            safetensors: bytes,
+            obs_dim: self.obs_dim as u32,
+            act_dim: ACT_DIM,
+        })));
+        Ok(())
+    }
+
+    fn log(&self, out: &mut std::fs::File, window: &[UpdateStats]) -> anyhow::Result<()> {
+        use std::io::Write as _;
+        if window.is_empty() {
+            return Ok(());
+        }
+        let mean = |f: &dyn Fn(&UpdateStats) -> Option<f64>| {
+            let v: Vec<f64> = window.iter().filter_map(f).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let line = serde_json::json!({
+            "updates": self.shared.updates.load(Ordering::Relaxed),
+            "policy_version": self.shared.version.load(Ordering::Relaxed),
+            "replay_inserted": self.shared.replay_inserted.load(Ordering::Relaxed),
+            "critic_loss": mean(&|s| Some(s.critic_loss)),
+            "q_mean": mean(&|s| Some(s.q_mean)),
+            "actor_loss": mean(&|s| s.actor_loss),
+            "acr_smooth": mean(&|s| s.acr_smooth),
+            "acr_obstacle": mean(&|s| s.acr_obstacle),
+            "acr_boundary": mean(&|s| s.acr_boundary),
+            "alpha": mean(&|s| s.alpha),
+        });
+        writeln!(out, "{line}").context("writing learner metrics")?;
+        Ok(())
+    }
+
+    /// Writes the checkpoint as one set (agent, then `learner.json` as its marker) through
+    /// `learner.new/` and `learner.old/`, each step flushed to disk before the next
+    /// ([`fsio::CheckpointDir`]): a kill or a power cut at any point leaves one complete set, and
+    /// a failure (disk full) leaves the previous checkpoint as it was.
+    fn checkpoint(&self) -> anyhow::Result<()> {
+        let state = LearnerState {
+            policy_version: self.shared.version.load(Ordering::Relaxed),
+            updates: self.shared.updates.load(Ordering::Relaxed),
+            batches: self.shared.batches.load(Ordering::Relaxed),
+        };
+        let json = serde_json::to_string_pretty(&state)?;
+        let ck = checkpoint_dir(&self.out);
+        ck.write(
+            |dir| {
+                self.agent.save(dir)?;
+                Ok::<_, acrnav_learner::LearnerError>(fsio::write_atomic(
+                    &dir.join(LEARNER_STATE),
+                    json.as_bytes(),
+                )?)
+            },
+            &mut fsio::no_failpoint,
+        )
+        .with_context(|| format!("writing the learner checkpoint {}", ck.path().display()))?;
+        self.agent
+            .export_policy(&self.out.join("policy.safetensors"))
+            .context("exporting the policy")?;
+        self.shared.checkpoints.fetch_add(1, Ordering::Relaxed);
+        debug!(updates = state.updates, "checkpoint written");
+        Ok(())
+    }
+}
