@@ -19,6 +19,10 @@ pub struct ObsLayout {
     pub range_max: f64,
     /// Linear velocity limit, m/s.
     pub v_max: f64,
+    /// Reverse limit, m/s, at most 0 (`robot.v_min` of the simulator; 0 in policy files written
+    /// before it existed).
+    #[serde(default)]
+    pub v_min: f64,
     /// Angular velocity limit, rad/s.
     pub omega_max: f64,
     /// Control step, s.
@@ -57,9 +61,10 @@ pub fn psi(d: &Tensor, cfg: &AcrConfig) -> Tensor {
     near.where_self(&d.lt(big_d), &far)
 }
 
-/// Physical (v, omega) of tanh actions `[batch, 2]`.
+/// Physical (v, omega) of tanh actions `[batch, 2]`: the tensor form of
+/// `acrnav_sim::RobotConfig::to_physical`.
 pub fn physical(action: &Tensor, layout: &ObsLayout) -> (Tensor, Tensor) {
-    let v = (action.select(1, 0) + 1.0) * (0.5 * layout.v_max);
+    let v = (action.select(1, 0) + 1.0) * (0.5 * (layout.v_max - layout.v_min)) + layout.v_min;
     let w = action.select(1, 1) * layout.omega_max;
     (v, w)
 }

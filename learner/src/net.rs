@@ -1,5 +1,6 @@
 //! Networks: a ReLU MLP, the deterministic actor, the Q critic and SAC's squashed Gaussian actor.
-//! Actions live in [-1, 1]^2 inside the learner and map to (v, omega) through [`squash_to_limits`].
+//! Actions live in [-1, 1]^2 inside the learner and map to (v, omega) through
+//! [`crate::acr::physical`].
 //!
 //! Every network keeps all its weights and biases in ONE contiguous leaf tensor ("flat
 //! parameters"); layers are views into it, re-made at each forward pass. Gradients land in one
@@ -140,13 +141,6 @@ impl Mlp {
             let _ = f.lerp_(&other.flat, tau);
         });
     }
-}
-
-/// Maps a tanh output in [-1, 1]^2 to (v, omega) in [0, v_max] x [-omega_max, omega_max].
-pub fn squash_to_limits(tanh_out: &Tensor, v_max: f64, omega_max: f64) -> Tensor {
-    let v = (tanh_out.narrow(1, 0, 1) + 1.0) * (0.5 * v_max);
-    let w = tanh_out.narrow(1, 1, 1) * omega_max;
-    Tensor::cat(&[v, w], 1)
 }
 
 /// Deterministic policy `a = tanh(mlp(s))`.

@@ -251,18 +251,17 @@ impl PolicyNet {
                 format!("{} sectors to {} m", own.lidar.sectors, own.lidar.range_max),
             );
         }
-        if env.robot.v_max != own.robot.v_max || env.robot.omega_max != own.robot.omega_max {
-            return mismatch(
-                "env.robot",
-                format!(
-                    "v_max {} omega_max {}",
-                    env.robot.v_max, env.robot.omega_max
-                ),
-                format!(
-                    "v_max {} omega_max {}",
-                    own.robot.v_max, own.robot.omega_max
-                ),
-            );
+        let limits = |r: &acrnav_sim::RobotConfig| {
+            format!(
+                "v_min {} v_max {} omega_max {}",
+                r.v_min, r.v_max, r.omega_max
+            )
+        };
+        if env.robot.v_max != own.robot.v_max
+            || env.robot.v_min != own.robot.v_min
+            || env.robot.omega_max != own.robot.omega_max
+        {
+            return mismatch("env.robot", limits(&env.robot), limits(&own.robot));
         }
         Ok(())
     }

@@ -320,6 +320,7 @@ impl TrainConfig {
             sectors: self.env.lidar.sectors,
             range_max: f64::from(self.env.lidar.range_max),
             v_max: f64::from(self.env.robot.v_max),
+            v_min: f64::from(self.env.robot.v_min),
             omega_max: f64::from(self.env.robot.omega_max),
             dt: f64::from(self.env.episode.dt),
             history: self.env.observation.history,

@@ -19,7 +19,7 @@ mod learning;
 mod policy;
 
 use acrnav_learner::adam::Adam;
-use acrnav_learner::net::{Mlp, squash_to_limits};
+use acrnav_learner::net::Mlp;
 use tch::{Device, Kind, Tensor};
 
 #[test]
@@ -55,9 +55,41 @@ fn an_mlp_fits_a_line_with_adam() {
 }
 
 #[test]
-fn squashing_maps_tanh_range_onto_the_velocity_limits() {
-    let t = Tensor::from_slice(&[-1.0f32, -1.0, 1.0, 1.0, 0.0, 0.5]).reshape([3, 2]);
-    let a = squash_to_limits(&t, 0.5, 2.0);
-    let got: Vec<f32> = Vec::try_from(a.flatten(0, -1)).expect("f32 tensor");
-    assert_eq!(got, vec![0.0, -2.0, 0.5, 2.0, 0.25, 1.0]);
+fn the_learners_action_mapping_is_the_simulators() {
+    // The tensor form (`acr::physical`, what the ACR terms see) and the simulator's
+    // `RobotConfig::to_physical` (what the robot does) are one affine map, with and without a
+    // reverse limit.
+    let tanh = [-1.0f32, -1.0, 1.0, 1.0, 0.0, 0.5, -0.4, -0.3];
+    for v_min in [0.0f32, -0.25] {
+        let robot = acrnav_sim::RobotConfig {
+            v_min,
+            ..Default::default()
+        };
+        let mut want = vec![0.0f32; tanh.len()];
+        robot.to_physical(&tanh, &mut want);
+        let layout = acrnav_learner::acr::ObsLayout {
+            v_min: f64::from(v_min),
+            ..common::LAYOUT
+        };
+        let (v, w) =
+            acrnav_learner::acr::physical(&Tensor::from_slice(&tanh).reshape([4, 2]), &layout);
+        let v: Vec<f32> = Vec::try_from(v).expect("f32 tensor");
+        let w: Vec<f32> = Vec::try_from(w).expect("f32 tensor");
+        for i in 0..4 {
+            assert!(
+                (v[i] - want[2 * i]).abs() < 1e-6,
+                "v_min {v_min}: v {} vs {}",
+                v[i],
+                want[2 * i]
+            );
+            assert!(
+                (w[i] - want[2 * i + 1]).abs() < 1e-6,
+                "w {} vs {}",
+                w[i],
+                want[2 * i + 1]
+            );
+        }
+        assert_eq!(v[0], v_min, "tanh -1 is the reverse limit");
+        assert_eq!(v[1], robot.v_max, "tanh 1 is v_max");
+    }
 }

@@ -38,14 +38,21 @@ pub struct RobotConfig {
     pub radius: f32,
     /// Maximum linear velocity in m/s (paper section 4: 0.5).
     pub v_max: f32,
+    /// Most negative linear velocity in m/s, at most 0: the reverse limit. The paper gives only the
+    /// maximum; 0 (no reversing, the common choice of mapless-navigation work and this project's
+    /// default) keeps every earlier run's action mapping. A TurtleBot3 can reverse, and with a
+    /// 360-degree LiDAR it sees what is behind it; `-0.25` lets a robot that a mover approaches
+    /// head-on back off instead of standing in the mover's path (issue "Navigation that works").
+    pub v_min: f32,
     /// Maximum angular velocity magnitude in rad/s (paper section 4: 2).
     pub omega_max: f32,
 }
 
 impl RobotConfig {
     /// Maps policy outputs in [-1, 1] ([`crate::ACT_DIM`] per robot: v first, omega second) to
-    /// velocity commands: `v = (a0 + 1) / 2 * v_max`, `omega = a1 * omega_max`. The one mapping:
-    /// training, evaluation and the actor-workers all act through it.
+    /// velocity commands: `v = v_min + (a0 + 1) / 2 * (v_max - v_min)`, `omega = a1 * omega_max`.
+    /// The one mapping: training, evaluation and the actor-workers all act through it (the
+    /// learner's tensor form, `acrnav_learner::acr::physical`, is the same affine map).
     pub fn to_physical(&self, normalized: &[f32], physical: &mut [f32]) {
         debug_assert_eq!(normalized.len(), physical.len());
         debug_assert_eq!(normalized.len() % crate::ACT_DIM, 0);
@@ -53,7 +60,7 @@ impl RobotConfig {
             .chunks_exact_mut(crate::ACT_DIM)
             .zip(normalized.chunks_exact(crate::ACT_DIM))
         {
-            p[0] = (a[0] + 1.0) * 0.5 * self.v_max;
+            p[0] = self.v_min + (a[0] + 1.0) * 0.5 * (self.v_max - self.v_min);
             p[1] = a[1] * self.omega_max;
         }
     }
@@ -64,6 +71,7 @@ impl Default for RobotConfig {
         Self {
             radius: 0.105,
             v_max: 0.5,
+            v_min: 0.0,
             omega_max: 2.0,
         }
     }
@@ -360,6 +368,15 @@ impl EnvConfig {
         let r = &self.robot;
         finite_positive(origin, "robot.radius", r.radius)?;
         finite_positive(origin, "robot.v_max", r.v_max)?;
+        check(
+            origin,
+            r.v_min.is_finite() && r.v_min <= 0.0 && r.v_min > -r.v_max * 4.0,
+            "robot.v_min",
+            format!(
+                "must be finite, at most 0 and above -4 * v_max (the reverse limit), got {}",
+                r.v_min
+            ),
+        )?;
         finite_positive(origin, "robot.omega_max", r.omega_max)?;
 
         let l = &self.lidar;

@@ -42,7 +42,7 @@ pub const ACT_DIM: usize = 2;
 /// A velocity command.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize, Default)]
 pub struct Action {
-    /// Linear velocity in m/s, clamped to `[0, v_max]`.
+    /// Linear velocity in m/s, clamped to `[v_min, v_max]` (negative: reversing).
     pub v: Real,
     /// Angular velocity in rad/s, clamped to `[-omega_max, omega_max]`.
     pub omega: Real,
@@ -71,10 +71,10 @@ pub struct Impact {
     pub robot_closing: Real,
     /// The mover's velocity towards the robot's centre.
     pub mover_closing: Real,
-    /// The robot's speed.
+    /// The robot's speed (magnitude of its commanded linear velocity).
     pub robot_speed: Real,
-    /// The robot stood: speed at most eq. 12's `reward.slow_speed`, what the reward counts as
-    /// stopped.
+    /// The robot stood: speed at most eq. 12's `reward.slow_speed` (a reversing robot did not
+    /// stand, though eq. 12 pays it `r_v` too).
     pub standing: bool,
 }
 
@@ -528,8 +528,8 @@ impl NavEnv {
         Impact {
             robot_closing: self.robot_velocity().dot(&n),
             mover_closing: -self.mover_velocity(i, elapsed).dot(&n),
-            robot_speed: self.prev_action.v,
-            standing: self.prev_action.v <= self.config.reward.slow_speed,
+            robot_speed: self.prev_action.v.abs(),
+            standing: self.prev_action.v.abs() <= self.config.reward.slow_speed,
         }
     }
 
@@ -543,7 +543,7 @@ impl NavEnv {
         }
         let r = &self.config.robot;
         Ok(Action {
-            v: action.v.clamp(0.0, r.v_max),
+            v: action.v.clamp(r.v_min, r.v_max),
             omega: action.omega.clamp(-r.omega_max, r.omega_max),
         })
     }
@@ -562,7 +562,7 @@ impl NavEnv {
             .iter()
             .map(Mover::max_speed)
             .fold(0.0, Real::max);
-        let travel = (action.v + fastest_mover) * dt;
+        let travel = (action.v.abs() + fastest_mover) * dt;
         let substeps = ((travel / ep.max_substep_distance).ceil() as u32).max(1);
         let h = dt / substeps as Real;
         for m in &mut self.movers {
@@ -640,8 +640,8 @@ impl NavEnv {
     /// Writes the normalised observation into `out` (length [`NavEnv::obs_dim`]):
     /// `sectors` LiDAR minima / `range_max` in [0, 1], goal distance / the scale of
     /// `observation.goal_norm` (arena diagonal or a constant) clipped to [0, 1], heading angle / pi
-    /// in (-1, 1], previous v / v_max in [0, 1], previous omega / omega_max in [-1, 1]; then, with
-    /// `observation.history = K`, K past sector vectors (or their differences to now), newest
+    /// in (-1, 1], previous v / v_max in [v_min / v_max, 1], previous omega / omega_max in
+    /// [-1, 1]; then, with `observation.history = K`, K past sector vectors (or their differences to now), newest
     /// first, `history_stride` steps apart. Before an episode's first K strides the oldest scans
     /// repeat its first.
     pub fn observe(&self, out: &mut [Real]) {

@@ -33,7 +33,7 @@ impl Policy for RandomPolicy {
     fn act(&mut self, env: &NavEnv) -> Action {
         let r = &env.config().robot;
         Action {
-            v: self.rng.random_range(0.0..=r.v_max),
+            v: self.rng.random_range(r.v_min..=r.v_max),
             omega: self.rng.random_range(-r.omega_max..=r.omega_max),
         }
     }

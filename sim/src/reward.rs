@@ -169,6 +169,8 @@ pub fn reward(cfg: &RewardConfig, x: &RewardInput) -> RewardTerms {
     } else {
         -cfg.obstacle_far_coef * (-cfg.obstacle_far_decay * d).exp()
     };
+    // Eq. 12 as written: "v less than 0.05 m/s" pays r_v, so with `robot.v_min < 0` reversing
+    // costs what standing costs (the choice is measured as the reverse ablation).
     let linear_velocity = if x.v <= cfg.slow_speed {
         cfg.slow_penalty
     } else {

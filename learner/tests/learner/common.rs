@@ -13,6 +13,7 @@ pub const LAYOUT: ObsLayout = ObsLayout {
     sectors: 40,
     range_max: 3.5,
     v_max: 0.5,
+    v_min: 0.0,
     omega_max: 2.0,
     dt: 0.1,
     history: 0,

@@ -183,6 +183,51 @@ fn actions_are_clamped_to_robot_limits() {
 }
 
 #[test]
+fn a_reverse_limit_lets_the_robot_back_off_and_clamps_there() {
+    let mut config = acrnav_sim::EnvConfig::default();
+    config.robot.v_min = -0.25;
+    let scn = scenario(&arena_toml(20.0, 20.0, (0.0, 0.0), 0.0, (9.0, 9.0), ""));
+    let mut e = env(&scn, &std::sync::Arc::new(config), 1);
+    let s = step(&mut e, -0.2, 0.0);
+    assert_eq!(
+        s.info.action,
+        act(-0.2, 0.0),
+        "v inside [v_min, v_max] is kept"
+    );
+    assert_close(
+        e.pose().x,
+        -0.02,
+        1e-6,
+        "0.1 s reversing at 0.2 m/s moves 2 cm back",
+    );
+    let obs = e.observation();
+    assert_close(
+        obs[obs.len() - 2],
+        -0.4,
+        1e-6,
+        "observed previous v / v_max",
+    );
+    let s = step(&mut e, -3.0, 0.0);
+    assert_eq!(s.info.action, act(-0.25, 0.0), "v below v_min clamps to it");
+    // Normalised actions map onto [v_min, v_max]: -1 is full reverse, 1 full speed.
+    let mut physical = [0.0f32; 4];
+    e.config()
+        .robot
+        .to_physical(&[-1.0, 0.0, 1.0, 0.0], &mut physical);
+    assert_eq!(physical, [-0.25, 0.0, 0.5, 0.0]);
+}
+
+#[test]
+fn a_reverse_limit_outside_its_range_is_rejected_by_name() {
+    for bad in ["0.1", "-5.0", "nan"] {
+        let toml = format!("[robot]\nv_min = {bad}\n");
+        let err = acrnav_sim::EnvConfig::from_toml_str(&toml, "test.toml")
+            .expect_err("an out-of-range v_min is an error");
+        assert!(err.to_string().contains("robot.v_min"), "{bad}: {err}");
+    }
+}
+
+#[test]
 fn non_finite_actions_are_rejected() {
     let mut e = open_env();
     step(&mut e, 0.2, 0.1);
