@@ -180,8 +180,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .with_context(|| format!("evaluating on {name}"))?;
         let s = EvalSummary::of(&records);
         let impacts = s.mover_impacts.unwrap_or_default();
+        let reverse = match s.reverse_step_share {
+            Some(r) if r > 0.0 => format!("  reversing {:.1}% of steps", 100.0 * r),
+            _ => String::new(),
+        };
         println!(
-            "{label:8} {:14} success {:5.1}% (se {:.1})  collision {:5.1}% (wall {:.1}, static {:.1}, mover {:.1}: drove into {:.1}, run into {:.1}, standing {:.1})  timeout {:4.1}%  spin {:4.1}%  path {:.3} m  efficiency {:.3}  time {:.1} s",
+            "{label:8} {:14} success {:5.1}% (se {:.1})  collision {:5.1}% (wall {:.1}, static {:.1}, mover {:.1}: drove into {:.1}, run into {:.1}, standing {:.1})  timeout {:4.1}%  spin {:4.1}%  path {:.3} m  efficiency {:.3}  time {:.1} s{reverse}",
             scenario.name,
             100.0 * s.success_rate,
             100.0 * s.success_stderr,

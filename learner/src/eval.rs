@@ -38,6 +38,9 @@ pub struct EpisodeRecord {
     pub episode_return: f32,
     /// The spin-in-place detector fired.
     pub spun: bool,
+    /// Steps with a negative linear velocity command (reversing).
+    #[serde(default)]
+    pub reverse_steps: u32,
     /// Goal position.
     pub goal: [f32; 2],
     /// Robot positions, when recorded.
@@ -111,6 +114,10 @@ pub struct EvalSummary {
     pub mean_time_to_goal: f64,
     /// Mean return.
     pub mean_return: f64,
+    /// Fraction of all control steps driven in reverse (absent in files written before it was
+    /// recorded; 0 for a robot with `robot.v_min = 0`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reverse_step_share: Option<f64>,
 }
 
 impl EvalSummary {
@@ -167,6 +174,17 @@ impl EvalSummary {
                 .map(|r| f64::from(r.episode_return))
                 .sum::<f64>()
                 / n,
+            reverse_step_share: Some(
+                records
+                    .iter()
+                    .map(|r| f64::from(r.reverse_steps))
+                    .sum::<f64>()
+                    / records
+                        .iter()
+                        .map(|r| f64::from(r.steps))
+                        .sum::<f64>()
+                        .max(1.0),
+            ),
         }
     }
 }
@@ -208,6 +226,7 @@ pub fn evaluate(
                 impact: end.impact,
                 episode_return: end.episode_return,
                 spun: end.spinning,
+                reverse_steps: end.reverse_steps,
                 goal: end.goal,
                 trajectory: record_trajectories.then(|| rollout.trajectory(end.env).collect()),
             });

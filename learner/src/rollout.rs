@@ -74,6 +74,8 @@ pub struct EpisodeEnd {
     pub goal: [f32; 2],
     /// Whether the spin-in-place detector fired.
     pub spinning: bool,
+    /// Steps whose linear velocity command was negative (reversing; 0 unless `robot.v_min < 0`).
+    pub reverse_steps: u32,
 }
 
 /// `n` environments stepped together (see the module doc).
@@ -90,6 +92,7 @@ pub struct Rollout {
     next_obs: Vec<f32>,
     rng: ChaCha8Rng,
     returns: Vec<f32>,
+    reverse_steps: Vec<u32>,
     terms: Vec<[f32; RewardTerms::COUNT]>,
     start_distance: Vec<f32>,
     spin: Vec<SpinDetector>,
@@ -144,6 +147,7 @@ impl Rollout {
             eps: vec![0.0; envs * ACT_DIM],
             rng: ChaCha8Rng::seed_from_u64(seed ^ ACTION_SEED_SALT),
             returns: vec![0.0; envs],
+            reverse_steps: vec![0; envs],
             terms: vec![[0.0; RewardTerms::COUNT]; envs],
             start_distance,
             spin,
@@ -237,6 +241,7 @@ impl Rollout {
                 *acc += t;
             }
             self.spin[i].record(info.action, info.pose);
+            self.reverse_steps[i] += u32::from(info.action.v < 0.0);
             if done {
                 self.episodes += 1;
                 self.ended.push(EpisodeEnd {
@@ -252,8 +257,10 @@ impl Rollout {
                     start_distance: self.start_distance[i],
                     goal: info.goal,
                     spinning: self.spin[i].report().spun,
+                    reverse_steps: self.reverse_steps[i],
                 });
                 self.returns[i] = 0.0;
+                self.reverse_steps[i] = 0;
                 self.terms[i] = [0.0; RewardTerms::COUNT];
                 self.restart[i] = true;
             }

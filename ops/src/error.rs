@@ -53,6 +53,14 @@ pub enum OpsError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// A file could not be written durably (the error names the file).
+    #[error("writing {what}: {source}")]
+    Write {
+        /// What the file is.
+        what: String,
+        /// The durable-write error, with the path.
+        source: acrnav_replay::fsio::FsError,
+    },
     /// The gRPC server failed.
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),

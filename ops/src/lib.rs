@@ -29,6 +29,8 @@
 //!   `NOT_SERVING` at shutdown, a bounded drain.
 //! - [`error`]: the crate's error, [`OpsError`].
 //! - [`reflection`]: the reflection service of a server, advertising only what it serves.
+//! - [`process`]: a server binary's first steps, [`process::init_logging`] and
+//!   [`process::bind_announced`] (bind, announce, address file).
 //! - [`shutdown_signal`]: Ctrl-C / SIGTERM handlers, registered before the server starts.
 
 pub mod certs;
@@ -36,6 +38,7 @@ pub mod client;
 pub mod error;
 pub mod limits;
 pub mod metrics;
+pub mod process;
 pub mod security;
 pub mod serve;
 

@@ -251,3 +251,22 @@ fn a_policy_carries_its_env_config_and_refuses_another_observation() {
     assert_eq!(bare.env_config(), None);
     assert_eq!(bare.trained_env_config(), EnvConfig::default());
 }
+
+#[test]
+fn the_evaluation_counts_the_steps_driven_in_reverse() {
+    // A policy that always commands full reverse: every step reverses with a reverse limit,
+    // none without one (the command clamps to 0).
+    let scenario = Arc::new(Scenario::builtin("train").expect("built-in scenario"));
+    for (v_min, want) in [(-0.25f32, 1.0), (0.0, 0.0)] {
+        let mut config = EnvConfig::default();
+        config.robot.v_min = v_min;
+        let mut act = |obs: &[f32]| Ok(vec![-1.0f32; obs.len() / OBS_DIM * 2]);
+        let records =
+            evaluate(scenario.clone(), Arc::new(config), 4, 7, false, &mut act).expect("evaluate");
+        let s = acrnav_learner::eval::EvalSummary::of(&records);
+        assert_eq!(s.reverse_step_share, Some(want), "v_min {v_min}");
+        let steps: u32 = records.iter().map(|r| r.steps).sum();
+        let reversed: u32 = records.iter().map(|r| r.reverse_steps).sum();
+        assert_eq!(reversed, if v_min < 0.0 { steps } else { 0 });
+    }
+}
