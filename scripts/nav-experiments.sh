@@ -6,6 +6,7 @@
 #   ./scripts/nav-experiments.sh eval DIR LABEL                # evaluate the policy in DIR
 #   ./scripts/nav-experiments.sh tables                        # results/*.md from results/runs
 #   ./scripts/nav-experiments.sh reeval                        # re-evaluate every archived run
+#   ./scripts/nav-experiments.sh crosseval                     # val-cross for every archived run
 #   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
 # (`all` is ~35 min per pair of runs on the 2-core machine; a finished run, one with run.json, is
 # not redone.)
@@ -23,11 +24,15 @@ cd "$root"
 # them; ACRNAV_COMMIT: the commit that binary was built from (default: HEAD).
 bin="${ACRNAV_BIN:-./target/release/acrnav}"
 export OMP_WAIT_POLICY=PASSIVE
+# val-cross (the test worlds' failure kind, added in round 9) is evaluated on its own set, so
+# that adding it did not mean re-evaluating every archived run on all six tuning worlds.
+CROSS="scenarios/validation/val-cross.toml"
 VAL="scenarios/validation/val-corridor.toml,scenarios/validation/val-crowd.toml,scenarios/validation/val-fast.toml,scenarios/validation/val-clutter.toml,scenarios/validation/val-sweep.toml,scenarios/gen-train.toml"
 
 evaluate() { # run dir, label
   local dir="$1" label="$2"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios "$VAL" --label "$label" --out "$dir/eval/val"
+  "$bin" eval --policy "$dir/policy.safetensors" --scenarios "$CROSS" --label "$label" --out "$dir/eval/val-cross"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" --out "$dir/eval/test"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
     --mover-clearance path --out "$dir/eval/test-path"
@@ -41,7 +46,7 @@ archive() { # run dir, archive dir
   [ -f "$dir/run.json" ] && cp "$dir/run.json" "$dst/"
   rm -rf "$dst/eval"
   # eval.json and eval.md of every set; the trajectory pictures of the test worlds only (size).
-  for set in val test test-path; do
+  for set in val val-cross test test-path; do
     mkdir -p "$dst/eval/$set"
     cp "$dir/eval/$set/eval.json" "$dir/eval/$set/eval.md" "$dst/eval/$set/"
     # The evaluated policy is the archived copy (runs/ is not kept).
@@ -145,10 +150,21 @@ case "${1:-}" in
       "$0" relabel "results/runs/$name" "$label" > /dev/null
     done
     ;;
+  crosseval)
+    # val-cross for every archived run of RUNS that lacks it (the other sets are left as they are).
+    for entry in "${RUNS[@]}"; do
+      read -r name _ _ _ label <<<"$entry"
+      d="results/runs/$name"
+      [ -f "$d/run.json" ] || continue
+      [ -f "$d/eval/val-cross/eval.json" ] && continue
+      "$bin" eval --policy "$d/policy.safetensors" --scenarios "$CROSS" --label "$label" --out "$d/eval/val-cross"
+      rm -f "$d"/eval/val-cross/*.png
+    done
+    ;;
   relabel)
     # Re-evaluate an archived run under a new label (same fixed sets, so the same numbers).
     evaluate "$2" "$3"
-    rm -f "$2"/eval/val/*.png "$2"/eval/test-path/*.png
+    rm -f "$2"/eval/val/*.png "$2"/eval/val-cross/*.png "$2"/eval/test-path/*.png
     ;;
   eval)
     evaluate "$2" "$3"
@@ -169,6 +185,10 @@ case "${1:-}" in
     "$bin" report --kind ablations --out results \
       --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); TD3 = all three ACR terms off. See results/navigation.md." \
       $r/nav/*acr-td3*/eval/val $r/nav/td3-*/eval/val $r/ablations/*/eval/val
+    "$bin" report --kind validation --out results/val-cross \
+      --note "val-cross (scenarios/validation/val-cross.toml, round 9): the test worlds' failure kind in its own layout, goals by the test worlds' rule; tuning only. Every archived recipe, each label its seeds." \
+      $r/nav/*/eval/val-cross $r/ablations/*/eval/val-cross
+    python3 scripts/val-predictivity.py "$r" > results/val-predictivity.md
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
