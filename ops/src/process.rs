@@ -120,10 +120,10 @@ mod tests {
 
     #[tokio::test]
     async fn errors_name_the_address_and_the_file() {
-        let err = bind_announced("test", "256.0.0.1:1", None)
+        let err = bind_announced("test", "127.0.0.1:99999", None)
             .await
-            .expect_err("not an address");
-        assert!(err.to_string().contains("256.0.0.1:1"), "{err}");
+            .expect_err("port out of range");
+        assert!(err.to_string().contains("127.0.0.1:99999"), "{err}");
         let dir = tempfile::tempdir().expect("temp dir");
         let file = dir.path().join("missing-folder").join("addr");
         let err = bind_announced("test", "127.0.0.1:0", Some(&file))
