@@ -278,6 +278,12 @@ pub struct RewardConfig {
     pub slow_penalty: f32,
     /// Eq. 12: `R_v = -(coef * (V - v))^2` when `v > slow_speed` (paper: 10).
     pub speed_coef: f32,
+    /// How eq. 12 charges reversing (only reachable with `robot.v_min < 0`). `false` (default):
+    /// as written, "v less than 0.05 m/s" pays `r_v`, so reversing costs what standing costs.
+    /// `true`: only `|v| <= slow_speed` pays `r_v`, and a reverse velocity pays the deviation
+    /// penalty like any other, `-(coef (V - v))^2` (-30.25 at -0.25 m/s with V = 0.3), so backing
+    /// away is dearer than waiting and is chosen only to escape.
+    pub reverse_pays_deviation: bool,
     /// Eq. 13: `R_w = -coef * omega^2` (paper: 0.5).
     pub omega_coef: f32,
     /// `r`, eq. 7: constant reward every step. -1, as turtlebot3_drlnav.
@@ -317,6 +323,7 @@ impl Default for RewardConfig {
             slow_speed: 0.05,
             slow_penalty: -10.0,
             speed_coef: 10.0,
+            reverse_pays_deviation: false,
             omega_coef: 0.5,
             step: -1.0,
             mover_coef: 0.0,

@@ -74,7 +74,7 @@ pub struct Impact {
     /// The robot's speed (magnitude of its commanded linear velocity).
     pub robot_speed: Real,
     /// The robot stood: speed at most eq. 12's `reward.slow_speed` (a reversing robot did not
-    /// stand, though eq. 12 pays it `r_v` too).
+    /// stand, though eq. 12 as written pays it `r_v` too).
     pub standing: bool,
 }
 

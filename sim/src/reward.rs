@@ -170,8 +170,14 @@ pub fn reward(cfg: &RewardConfig, x: &RewardInput) -> RewardTerms {
         -cfg.obstacle_far_coef * (-cfg.obstacle_far_decay * d).exp()
     };
     // Eq. 12 as written: "v less than 0.05 m/s" pays r_v, so with `robot.v_min < 0` reversing
-    // costs what standing costs (the choice is measured as the reverse ablation).
-    let linear_velocity = if x.v <= cfg.slow_speed {
+    // costs what standing costs (the reverse ablation); `reverse_pays_deviation` charges a
+    // reverse velocity eq. 12's deviation penalty instead (measured as its own ablation).
+    let stood = if cfg.reverse_pays_deviation {
+        x.v.abs() <= cfg.slow_speed
+    } else {
+        x.v <= cfg.slow_speed
+    };
+    let linear_velocity = if stood {
         cfg.slow_penalty
     } else {
         -(cfg.speed_coef * (cfg.desired_speed - x.v)).powi(2)

@@ -341,3 +341,35 @@ fn mover_term_in_the_env_charges_approaches_and_changes_nothing_else() {
         "600 steps among Env3's movers never charged an approach"
     );
 }
+
+#[test]
+fn reversing_pays_r_v_as_written_or_the_deviation_penalty_when_asked() {
+    let at = |v: f32, reverse_pays_deviation: bool| {
+        reward(
+            &RewardConfig {
+                reverse_pays_deviation,
+                ..RewardConfig::default()
+            },
+            &RewardInput {
+                outcome: Outcome::Running,
+                heading_angle: 0.0,
+                goal_distance: 2.0,
+                progress: 0.0,
+                obstacle_distance: 1.0,
+                v,
+                omega: 0.0,
+                mover_risk: 0.0,
+            },
+        )
+        .linear_velocity
+    };
+    // As written: any v below 0.05 m/s pays r_v = -10, reversing included.
+    assert_eq!(at(-0.25, false), -10.0);
+    assert_eq!(at(0.0, false), -10.0);
+    // Asked: standing still pays r_v, reversing at 0.25 m/s pays -(10 (0.3 + 0.25))^2.
+    assert_eq!(at(0.0, true), -10.0);
+    assert_eq!(at(-0.04, true), -10.0, "|v| <= slow_speed is standing");
+    assert_close(at(-0.25, true), -30.25, 1e-4, "reverse at 0.25 m/s");
+    // Forward driving is the same either way.
+    assert_eq!(at(0.4, true), at(0.4, false));
+}
