@@ -19,7 +19,7 @@
 //! # Layout
 //! - [`args`]: [`WorkerArgs`] (the flags) and [`WorkerConfig`] (what [`run`] takes).
 //! - [`worker`]: [`run`], on a listener and [`acrnav_ops::Ops`] the caller bound (`main.rs`
-//!   binds them; tests bind port 0 and call it in-process). Server setup is `acrnav_ops::serve`.
+//!   binds them through `acrnav_ops::process::serve`; tests bind port 0 and call it in-process). Server setup is `acrnav_ops::serve`.
 //! - [`collector`]: environments, exploration, the pending batch (no transport).
 //! - `collect`: the collection thread: policy swaps, pacing, the sink.
 //! - `grpc`: the insert stream, the policy watch, the reports.

@@ -27,7 +27,7 @@
 //! # Layout
 //! - [`args`]: [`LearnerArgs`] (the flags) and [`LearnerConfig`] (what [`run`] takes).
 //! - [`run`]: the process, on a listener and [`acrnav_ops::Ops`] the caller bound (`main.rs`
-//!   binds them; tests bind port 0 and call it in-process).
+//!   binds them through `acrnav_ops::process::serve`; tests bind port 0 and call it in-process).
 //! - `state`: what the threads and services share; `sampler`: the replay clients (sampling
 //!   stream, inserters poll); `trainer`: the update thread; `checkpoint`: the checkpoint set;
 //!   `service`: the `Policy` and `Monitor` services. Server setup is `acrnav_ops::serve`.

@@ -29,7 +29,8 @@
 //!   `NOT_SERVING` at shutdown, a bounded drain.
 //! - [`error`]: the crate's error, [`OpsError`].
 //! - [`reflection`]: the reflection service of a server, advertising only what it serves.
-//! - [`process`]: a server binary's first steps, [`process::init_logging`] and
+//! - [`process`]: a server binary's first steps: [`process::init_logging`],
+//!   [`process::serve`] (runtime, signals, ops, listener, then the library's `run`) and
 //!   [`process::bind_announced`] (bind, announce, address file).
 //! - [`shutdown_signal`]: Ctrl-C / SIGTERM handlers, registered before the server starts.
 

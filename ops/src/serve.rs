@@ -5,7 +5,7 @@
 //! - `grpc.health.v1`: every service `SERVING` (and the server as a whole, `""`);
 //! - reflection of exactly the services served ([`crate::reflection`]);
 //! - `acrnav.v1.Monitor` (every component has one) and the component's own services;
-//! - TLS, the token, HTTP/2 keep-alive and the flow-control windows ([`Security::server`]),
+//! - TLS, the token, HTTP/2 keep-alive and the flow-control windows ([`crate::Security::server`]),
 //!   connection limits ([`crate::incoming`]);
 //! - the metrics and plaintext health side listeners of [`Ops`], when bound.
 //!
