@@ -29,10 +29,14 @@ export OMP_WAIT_POLICY=PASSIVE
 CROSS="scenarios/validation/val-cross.toml"
 VAL="scenarios/validation/val-corridor.toml,scenarios/validation/val-crowd.toml,scenarios/validation/val-fast.toml,scenarios/validation/val-clutter.toml,scenarios/validation/val-sweep.toml,scenarios/gen-train.toml"
 
+evaluate_cross() { # run dir, label
+  "$bin" eval --policy "$1/policy.safetensors" --scenarios "$CROSS" --label "$2" --out "$1/eval/val-cross"
+}
+
 evaluate() { # run dir, label
   local dir="$1" label="$2"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios "$VAL" --label "$label" --out "$dir/eval/val"
-  "$bin" eval --policy "$dir/policy.safetensors" --scenarios "$CROSS" --label "$label" --out "$dir/eval/val-cross"
+  evaluate_cross "$dir" "$label"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" --out "$dir/eval/test"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
     --mover-clearance path --out "$dir/eval/test-path"
@@ -160,7 +164,7 @@ case "${1:-}" in
       d="results/runs/$name"
       [ -f "$d/run.json" ] || continue
       [ -f "$d/eval/val-cross/eval.json" ] && continue
-      "$bin" eval --policy "$d/policy.safetensors" --scenarios "$CROSS" --label "$label" --out "$d/eval/val-cross"
+      evaluate_cross "$d" "$label"
       rm -f "$d"/eval/val-cross/*.png
     done
     ;;
