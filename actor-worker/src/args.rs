@@ -5,7 +5,8 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use acrnav_learner::train::{TrainConfig, Transport};
-use anyhow::Context as _;
+
+use crate::error::{ActorError, learner};
 
 /// The actor-worker's flags.
 #[derive(Debug, Clone, clap::Parser)]
@@ -57,8 +58,8 @@ pub struct WorkerArgs {
 impl WorkerArgs {
     /// Reads the training config and resolves what defaults to it: the transport (`auto`:
     /// shared memory when the replay-server is on this host), the seed, the shm sizing.
-    pub fn to_config(&self) -> anyhow::Result<WorkerConfig> {
-        let train = TrainConfig::load(&self.config).context("the training config")?;
+    pub fn to_config(&self) -> Result<WorkerConfig, ActorError> {
+        let train = TrainConfig::load(&self.config).map_err(learner("the training config"))?;
         let transport = match self.transport.unwrap_or(train.distributed.transport) {
             Transport::Auto if is_local(&self.replay) => Transport::Shm,
             Transport::Auto => Transport::Grpc,

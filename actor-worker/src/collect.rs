@@ -11,12 +11,12 @@ use acrnav_learner::train::Transport;
 use acrnav_proto::shm::{BatchInfo, ShmLimits, ShmPolicySubscriber, ShmTransitionPublisher};
 use acrnav_proto::v1::{EpisodeSummary, Outcome as PbOutcome, TransitionBatch};
 use acrnav_sim::{EnvConfig, Outcome, Scenario};
-use anyhow::Context as _;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 use tracing::warn;
 
 use crate::collector::{ACT_DIM, Collector, PendingBatch};
+use crate::error::{ActorError, learner};
 use crate::grpc::PolicySlot;
 use crate::stats::WorkerStats;
 
@@ -70,7 +70,7 @@ enum Sink {
 }
 
 /// The collection thread's body: until `stop` or `max_env_steps`, then the last partial batch.
-pub(crate) fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
+pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
     let mut collector = Collector::new(
         a.scenario.clone(),
         a.env_cfg.clone(),
@@ -78,13 +78,14 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
         a.seed,
         a.noise,
     )
-    .map_err(|e| anyhow::anyhow!("creating the environments: {e}"))?;
-    anyhow::ensure!(
-        collector.obs_dim() == a.obs_dim,
-        "the scenario gives {}-float observations, the config {}",
-        collector.obs_dim(),
-        a.obs_dim
-    );
+    .map_err(learner("creating the environments"))?;
+    if collector.obs_dim() != a.obs_dim {
+        return Err(ActorError::Config(format!(
+            "the scenario gives {}-float observations, the config {}",
+            collector.obs_dim(),
+            a.obs_dim
+        )));
+    }
     // Room for one vector step beyond the batch size.
     let max_batch = a.batch_transitions + a.envs;
     let (mut sink, shm_policy) = match a.transport {
@@ -98,10 +99,16 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
                 ACT_DIM,
                 &a.limits,
             )
-            .context("opening the shared-memory transitions service")?;
+            .map_err(|source| ActorError::Shm {
+                what: "transitions",
+                source,
+            })?;
             let policy =
                 ShmPolicySubscriber::new(&a.run, &format!("{}-policy", a.actor_id), &a.limits)
-                    .context("opening the shared-memory policy service")?;
+                    .map_err(|source| ActorError::Shm {
+                        what: "policy",
+                        source,
+                    })?;
             (Sink::Shm(publisher), Some(policy))
         }
     };
@@ -165,7 +172,7 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
         }
         collector
             .step(policy.as_ref())
-            .map_err(|e| anyhow::anyhow!("stepping the environments: {e}"))?;
+            .map_err(learner("stepping the environments"))?;
         a.stats
             .env_steps
             .store(collector.env_steps(), Ordering::Relaxed);
@@ -179,7 +186,12 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn send(sink: &mut Sink, b: &mut PendingBatch, a: &LoopArgs, seq: &mut u64) -> anyhow::Result<()> {
+fn send(
+    sink: &mut Sink,
+    b: &mut PendingBatch,
+    a: &LoopArgs,
+    seq: &mut u64,
+) -> Result<(), ActorError> {
     let count = b.len() as u64;
     let version = a.stats.policy_version.load(Ordering::Relaxed);
     for e in &b.episodes {
@@ -264,7 +276,10 @@ fn send(sink: &mut Sink, b: &mut PendingBatch, a: &LoopArgs, seq: &mut u64) -> a
                     }
                     Err(mpsc::error::TrySendError::Closed(_)) => {
                         a.stats.dropped.fetch_add(count, Ordering::Relaxed);
-                        anyhow::bail!("the gRPC sender has stopped");
+                        return Err(ActorError::Task {
+                            what: "the gRPC insert stream",
+                            reason: "it stopped before the collection".into(),
+                        });
                     }
                 }
             }

@@ -5,9 +5,9 @@
 
 use std::sync::Arc;
 
-use acrnav_learner::PolicyNet;
 pub use acrnav_learner::rollout::EpisodeEnd;
 use acrnav_learner::rollout::{Acting, Rollout};
+use acrnav_learner::{LearnerError, PolicyNet};
 use acrnav_sim::{EnvConfig, Scenario};
 
 /// Action dimension (v, omega), defined by the simulator.
@@ -73,11 +73,14 @@ impl Collector {
         envs: usize,
         seed: u64,
         noise_std: f32,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, LearnerError> {
         if !(noise_std.is_finite() && noise_std >= 0.0) {
-            return Err(format!("exploration noise {noise_std} must be >= 0"));
+            return Err(LearnerError::Config {
+                field: "agent.exploration_noise".into(),
+                message: format!("{noise_std} must be a number >= 0"),
+            });
         }
-        let rollout = Rollout::new(scenario, config, envs, seed).map_err(|e| e.to_string())?;
+        let rollout = Rollout::new(scenario, config, envs, seed)?;
         Ok(Self {
             rollout,
             noise_std,
@@ -106,7 +109,7 @@ impl Collector {
     }
 
     /// One step of every environment; `policy` None means uniform random actions.
-    pub fn step(&mut self, policy: Option<&PolicyNet>) -> Result<(), String> {
+    pub fn step(&mut self, policy: Option<&PolicyNet>) -> Result<(), LearnerError> {
         let std = self.noise_std;
         let ended = match policy {
             Some(p) => {
@@ -117,8 +120,7 @@ impl Collector {
                 self.rollout.step(Acting::Exploring(&mut act))
             }
             None => self.rollout.step(Acting::Random),
-        }
-        .map_err(|e| e.to_string())?;
+        }?;
         self.pending.episodes.extend_from_slice(ended);
         let t = self.rollout.transitions();
         let b = &mut self.pending;

@@ -8,8 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use acrnav_ops::client::pause;
-use acrnav_proto::v1::policy_client::PolicyClient;
-use acrnav_proto::v1::replay_client::ReplayClient;
+use acrnav_ops::connect::{ClientError, Connector};
 use acrnav_proto::v1::{ActorReport, TransitionBatch, WatchPolicyRequest};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -24,24 +23,18 @@ pub(crate) struct PolicySlot {
     pub(crate) latest: Mutex<Option<(u64, u64, Vec<u8>)>>,
 }
 
-/// Connects to `addr` (TLS and token from `security`) with
-/// [`acrnav_ops::client::connect_with_backoff`] until it succeeds or `stop` is cancelled.
-async fn connect(
-    security: &acrnav_ops::Security,
-    addr: &str,
-    stop: &CancellationToken,
-) -> Option<acrnav_ops::AuthChannel> {
-    let endpoint = match security.endpoint(addr) {
-        Ok(e) => e,
+/// `made`, or `None` when the loop should end: on stop, or when the address or TLS settings are
+/// unusable (logged; retrying would not help). A [`Connector`] without `max_wait` retries with
+/// backoff until one of those.
+fn connected<T>(addr: &str, made: Result<T, ClientError>) -> Option<T> {
+    match made {
+        Ok(client) => Some(client),
+        Err(e) if e.is_stopped() => None,
         Err(e) => {
             warn!(%addr, error = %e, "cannot connect");
-            return None;
+            None
         }
-    };
-    acrnav_ops::client::connect_with_backoff(&endpoint, None, stop)
-        .await
-        .ok()
-        .map(|c| security.channel(c))
+    }
 }
 
 pub(crate) async fn grpc_insert_loop(
@@ -51,9 +44,10 @@ pub(crate) async fn grpc_insert_loop(
     stats: Arc<WorkerStats>,
     stop: CancellationToken,
 ) {
+    let connector = Connector::new(security).until(stop.clone());
     let mut first = true;
     'connect: loop {
-        let Some(channel) = connect(&security, &addr, &stop).await else {
+        let Some(mut client) = connected(&addr, connector.replay(&addr).await) else {
             // Stopping: whatever is queued is lost.
             while let Ok(b) = rx.try_recv() {
                 stats
@@ -66,9 +60,6 @@ pub(crate) async fn grpc_insert_loop(
             stats.reconnects.fetch_add(1, Ordering::Relaxed);
         }
         first = false;
-        let mut client = ReplayClient::new(channel)
-            .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
-            .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
         let (tx, stream_rx) = mpsc::channel::<TransitionBatch>(4);
         let mut in_flight: VecDeque<(u64, u32)> = VecDeque::new();
         // Send the first batch before opening the stream so the call has something to carry.
@@ -152,17 +143,16 @@ pub(crate) async fn grpc_watch_loop(
     stats: Arc<WorkerStats>,
     stop: CancellationToken,
 ) {
+    let connector = Connector::new(security).until(stop.clone());
     let mut first = true;
     loop {
-        let Some(channel) = connect(&security, &addr, &stop).await else {
+        let Some(mut client) = connected(&addr, connector.policy(&addr).await) else {
             return;
         };
         if !first {
             stats.reconnects.fetch_add(1, Ordering::Relaxed);
         }
         first = false;
-        let mut client =
-            PolicyClient::new(channel).max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
         let after = stats.policy_version.load(Ordering::Relaxed);
         let mut stream = match client
             .watch(WatchPolicyRequest {
@@ -205,10 +195,10 @@ pub(crate) async fn report_loop(
     stats: Arc<WorkerStats>,
     stop: CancellationToken,
 ) {
-    let Some(channel) = connect(&security, &addr, &stop).await else {
+    let connector = Connector::new(security).until(stop.clone());
+    let Some(mut client) = connected(&addr, connector.policy(&addr).await) else {
         return;
     };
-    let mut client = PolicyClient::new(channel);
     while pause(&stop, Duration::from_secs(1)).await {
         let r = ActorReport {
             actor_id: actor_id.clone(),

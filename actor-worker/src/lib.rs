@@ -21,6 +21,7 @@
 //! - [`worker`]: [`run`], on a listener and [`acrnav_ops::Ops`] the caller bound (`main.rs`
 //!   binds them through `acrnav_ops::process::serve`; tests bind port 0 and call it in-process). Server setup is `acrnav_ops::serve`.
 //! - [`collector`]: environments, exploration, the pending batch (no transport).
+//! - [`error`]: [`ActorError`], what `run` and `to_config` return.
 //! - `collect`: the collection thread: policy swaps, pacing, the sink.
 //! - `grpc`: the insert stream, the policy watch, the reports.
 //! - [`stats`]: [`WorkerStats`] and the `Monitor` service.
@@ -28,10 +29,12 @@
 pub mod args;
 mod collect;
 pub mod collector;
+pub mod error;
 mod grpc;
 pub mod stats;
 pub mod worker;
 
 pub use args::{WorkerArgs, WorkerConfig};
+pub use error::ActorError;
 pub use stats::WorkerStats;
 pub use worker::run;

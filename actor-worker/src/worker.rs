@@ -19,7 +19,6 @@ use acrnav_ops::serve::{DRAIN_GRACE, Serving};
 use acrnav_proto::shm::{ShmLimits, cleanup_stale};
 use acrnav_proto::v1::TransitionBatch;
 use acrnav_sim::Scenario;
-use anyhow::Context as _;
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
@@ -27,6 +26,7 @@ use tracing::{debug, info};
 
 use crate::args::WorkerConfig;
 use crate::collect::{LoopArgs, Pace, collection_loop};
+use crate::error::ActorError;
 use crate::grpc::{PolicySlot, grpc_insert_loop, grpc_watch_loop, report_loop};
 use crate::stats::{MonitorService, WorkerStats};
 
@@ -40,18 +40,22 @@ pub async fn run(
     listener: TcpListener,
     mut ops: Ops,
     shutdown: impl Future<Output = ()>,
-) -> anyhow::Result<()> {
+) -> Result<(), ActorError> {
     let cfg = &config.train;
     let transport = config.transport;
-    anyhow::ensure!(
-        transport != Transport::Auto,
-        "the transport must be resolved (shm or grpc) before the actor runs"
-    );
+    if transport == Transport::Auto {
+        return Err(ActorError::Config(
+            "the transport must be resolved (shm or grpc) before the actor runs".into(),
+        ));
+    }
     let actor_id = format!("actor-{}", config.actor_index);
-    let scenario = Arc::new(
-        Scenario::load(&cfg.scenario)
-            .with_context(|| format!("loading scenario {}", cfg.scenario))?,
-    );
+    let scenario =
+        Arc::new(
+            Scenario::load(&cfg.scenario).map_err(|source| ActorError::Scenario {
+                scenario: cfg.scenario.clone(),
+                source,
+            })?,
+        );
     let env_cfg = Arc::new(cfg.env.clone());
     let stats = Arc::new(WorkerStats::default());
     let stop = CancellationToken::new();
@@ -136,6 +140,10 @@ pub async fn run(
             let r = collection_loop(&loop_args);
             let _ = done_tx.send(());
             r
+        })
+        .map_err(|e| ActorError::Task {
+            what: "starting the collection thread",
+            reason: e.to_string(),
         })?;
     let collection_ended = tokio::select! {
         () = shutdown => {
@@ -157,9 +165,10 @@ pub async fn run(
     if !collection_ended {
         let _ = done_rx.await;
     }
-    let collected = collector
-        .join()
-        .map_err(|_| anyhow::anyhow!("the collection thread panicked"))?;
+    let collected = collector.join().map_err(|_| ActorError::Task {
+        what: "the collection thread",
+        reason: "it panicked".into(),
+    })?;
     debug!(%actor_id, "collection thread joined");
     for t in grpc_tasks {
         let _ = tokio::time::timeout(FLUSH_GRACE, t).await;

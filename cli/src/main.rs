@@ -4,20 +4,16 @@
 //! - `main.rs`: argument parsing and dispatch (thin).
 //! - `episodes.rs`: run episodes of a scenario with a built-in policy; PNG + JSON lines.
 //! - `render.rs`: PNG rendering of arena, obstacles, trajectories and LiDAR rays.
-//! - `bench.rs`: simulator and learner throughput benchmarks, written under `results/`.
 //! - `train.rs`: training runs with progress, Ctrl-C and learning curves.
 //! - `eval.rs`: evaluation on the test environments and the paper's tables.
 //! - `run.rs`: the distributed run (launches and supervises replay-server, learner, actor-workers).
-//! - `procs.rs`: starting, awaiting and stopping the workspace's binaries (run, bench-load).
 //! - `status.rs`: `acrnav status` (live view of a running run) and `acrnav certs` (TLS files).
-//! - `load_bench.rs`: `acrnav bench-load` (replay-server under concurrent gRPC inserts and the learner).
+//!
+//! The benchmarks are a binary of their own, `acrnav-bench` (`bench/`); child processes are
+//! `acrnav_ops::children`.
 
-mod bench;
 mod episodes;
 mod eval;
-mod learner_bench;
-mod load_bench;
-mod procs;
 mod render;
 mod run;
 mod status;
@@ -89,14 +85,6 @@ enum Command {
     },
     /// Prints the default simulator config as TOML (a starting point for --config).
     DefaultConfig,
-    /// Benchmarks the simulator and writes a Markdown report.
-    Bench(bench::BenchArgs),
-    /// Benchmarks learner updates/s, with `--python` against PyTorch side by side in one run, and
-    /// writes a Markdown report (raw measurements beside it as .json).
-    BenchLearner(learner_bench::LearnerBenchArgs),
-    /// Benchmarks the replay-server under N concurrent gRPC inserters and the learner sampling:
-    /// throughput, insert latency, resident memory over time -> `results/load-bench.md`.
-    BenchLoad(load_bench::LoadBenchArgs),
     /// Trains a policy (ACR-TD3, TD3, DDPG or SAC) in one process.
     Train(train::TrainArgs),
     /// The distributed training run on this machine: replay-server, learner and N actor-workers as
@@ -177,9 +165,6 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
-        Command::Bench(args) => bench::run(&args),
-        Command::BenchLearner(args) => learner_bench::run_learner(&args),
-        Command::BenchLoad(args) => load_bench::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Status(args) => status::run(&args),

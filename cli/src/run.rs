@@ -24,11 +24,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::procs::{Proc, respawn, sibling, spawn, stop, wait_addr};
 use crate::supervise::{Decision, Restarts};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
-use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_ops::children::{Proc, respawn, sibling, spawn, stop, wait_addr};
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::{Stats, StatsRequest};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -77,13 +77,11 @@ fn run_name(out: &Path) -> String {
 }
 
 async fn stats(addr: &str) -> Option<Stats> {
-    let mut c = tokio::time::timeout(
-        Duration::from_secs(1),
-        MonitorClient::connect(format!("http://{addr}")),
-    )
-    .await
-    .ok()?
-    .ok()?;
+    let once = Connector::insecure().max_wait(Duration::ZERO);
+    let mut c = tokio::time::timeout(Duration::from_secs(1), once.monitor(addr))
+        .await
+        .ok()?
+        .ok()?;
     let mut req = tonic::Request::new(StatsRequest {});
     req.set_timeout(Duration::from_secs(1));
     c.get_stats(req).await.ok().map(tonic::Response::into_inner)

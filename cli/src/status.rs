@@ -10,8 +10,8 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use acrnav_ops::connect::{ClientError, Connector};
 use acrnav_ops::{ClientSecurityArgs, Security, SecurityArgs};
-use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::{Stats, StatsRequest};
 use anyhow::{Context, Result};
 
@@ -95,15 +95,16 @@ fn targets(args: &StatusArgs) -> Result<Vec<Target>> {
     Ok(t)
 }
 
-async fn fetch(sec: &Security, addr: &str) -> Result<Stats, String> {
-    let endpoint = sec.endpoint(addr).map_err(|e| e.to_string())?;
-    let ch = tokio::time::timeout(Duration::from_secs(3), endpoint.connect())
-        .await
-        .map_err(|_| "connect timed out".to_owned())?
-        .map_err(|e| format!("unreachable ({e})"))?;
+/// One connection attempt (the view shows what is down now rather than waiting for it), then
+/// `Monitor/GetStats` with a 3 s deadline.
+async fn fetch(connector: &Connector, addr: &str) -> Result<Stats, String> {
+    let mut client = connector.monitor(addr).await.map_err(|e| match e {
+        ClientError::Settings(e) => e.to_string(),
+        ClientError::Unreachable(e) => format!("unreachable ({e})"),
+    })?;
     let mut req = tonic::Request::new(StatsRequest {});
     req.set_timeout(Duration::from_secs(3));
-    MonitorClient::new(sec.channel(ch))
+    client
         .get_stats(req)
         .await
         .map(tonic::Response::into_inner)
@@ -114,6 +115,7 @@ async fn fetch(sec: &Security, addr: &str) -> Result<Stats, String> {
 pub fn run(args: &StatusArgs) -> Result<()> {
     let sec = Security::from_args(&SecurityArgs::from(args.security.clone()))
         .context("TLS and token settings")?;
+    let connector = Connector::new(std::sync::Arc::new(sec)).max_wait(Duration::ZERO);
     let targets = targets(args)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -123,7 +125,7 @@ pub fn run(args: &StatusArgs) -> Result<()> {
         let snaps: Vec<(&Target, Result<Stats, String>)> = rt.block_on(async {
             let mut v = Vec::new();
             for t in &targets {
-                v.push((t, fetch(&sec, &t.addr).await));
+                v.push((t, fetch(&connector, &t.addr).await));
             }
             v
         });

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use acrnav_learner::train::TrainConfig;
-use anyhow::Context as _;
+
+use crate::error::{LearnerServiceError, learner};
 
 /// The learner's flags.
 #[derive(Debug, Clone, clap::Parser)]
@@ -53,15 +54,16 @@ pub struct LearnerArgs {
 
 impl LearnerArgs {
     /// Reads the training config and resolves the flags that default to it.
-    pub fn to_config(&self) -> anyhow::Result<LearnerConfig> {
-        let train = TrainConfig::load(&self.config).context("the training config")?;
+    pub fn to_config(&self) -> Result<LearnerConfig, LearnerServiceError> {
+        let train = TrainConfig::load(&self.config).map_err(learner("the training config"))?;
         let checkpoint_every = self
             .checkpoint_every_s
             .unwrap_or(train.distributed.learner_checkpoint_every_s);
-        anyhow::ensure!(
-            checkpoint_every.is_finite() && checkpoint_every >= 0.0,
-            "--checkpoint-every-s must be a number of seconds >= 0, not {checkpoint_every}"
-        );
+        if !(checkpoint_every.is_finite() && checkpoint_every >= 0.0) {
+            return Err(LearnerServiceError::Config(format!(
+                "--checkpoint-every-s must be a number of seconds >= 0, not {checkpoint_every}"
+            )));
+        }
         Ok(LearnerConfig {
             replay: self.replay.clone(),
             run: self.run.clone(),

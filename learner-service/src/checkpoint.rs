@@ -3,9 +3,9 @@
 
 use acrnav_learner::Agent;
 use acrnav_learner::fsio;
-use anyhow::Context as _;
 use tracing::warn;
 
+use crate::error::{LearnerServiceError, learner};
 use crate::state::LearnerState;
 
 /// The file that completes a learner checkpoint set (written last).
@@ -21,7 +21,7 @@ pub(crate) fn checkpoint_dir(out: &std::path::Path) -> fsio::CheckpointDir {
 /// an error naming the file: the learner does not start over from scratch on top of it.
 pub(crate) fn load_checkpoint(
     out: &std::path::Path,
-) -> anyhow::Result<Option<(Agent, LearnerState)>> {
+) -> Result<Option<(Agent, LearnerState)>, LearnerServiceError> {
     let ck = checkpoint_dir(out);
     let Some(dir) = ck.newest()? else {
         return Ok(None);
@@ -29,12 +29,17 @@ pub(crate) fn load_checkpoint(
     if dir != ck.path() {
         warn!(dir = %dir.display(), "using the previous checkpoint (the newest was not complete)");
     }
-    let agent = Agent::load(&dir)
-        .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
+    let agent = Agent::load(&dir).map_err(learner(format!(
+        "loading the learner checkpoint {}",
+        dir.display()
+    )))?;
     let path = dir.join(LEARNER_STATE);
-    let state: LearnerState = serde_json::from_str(
-        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
-    )
-    .with_context(|| format!("parsing {}", path.display()))?;
+    let text = std::fs::read_to_string(&path).map_err(|source| LearnerServiceError::Io {
+        what: "reading",
+        path: path.clone(),
+        source,
+    })?;
+    let state: LearnerState =
+        serde_json::from_str(&text).map_err(|source| LearnerServiceError::Json { path, source })?;
     Ok(Some((agent, state)))
 }

@@ -28,12 +28,14 @@
 //! - [`args`]: [`LearnerArgs`] (the flags) and [`LearnerConfig`] (what [`run`] takes).
 //! - [`run`]: the process, on a listener and [`acrnav_ops::Ops`] the caller bound (`main.rs`
 //!   binds them through `acrnav_ops::process::serve`; tests bind port 0 and call it in-process).
+//! - [`error`]: [`LearnerServiceError`], what `run` and `to_config` return.
 //! - `state`: what the threads and services share; `sampler`: the replay clients (sampling
 //!   stream, inserters poll); `trainer`: the update thread; `checkpoint`: the checkpoint set;
 //!   `service`: the `Policy` and `Monitor` services. Server setup is `acrnav_ops::serve`.
 
 pub mod args;
 mod checkpoint;
+pub mod error;
 mod sampler;
 mod service;
 mod state;
@@ -51,15 +53,16 @@ use acrnav_ops::serve::{DRAIN_GRACE, Serving};
 use acrnav_proto::shm::ShmLimits;
 use acrnav_proto::v1::policy_server::PolicyServer;
 use acrnav_proto::v1::{PolicyWeights, SampledBatch};
-use anyhow::Context as _;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 use tracing::info;
 
 pub use args::{LearnerArgs, LearnerConfig};
+pub use error::LearnerServiceError;
 pub use state::LearnerState;
 
+use crate::error::learner;
 use crate::service::{MonitorService, PolicyService};
 use crate::state::{ACT_DIM, Resumed, Shared};
 use crate::trainer::TrainThread;
@@ -71,10 +74,13 @@ pub async fn run(
     listener: TcpListener,
     mut ops: Ops,
     shutdown: impl Future<Output = ()>,
-) -> anyhow::Result<()> {
+) -> Result<(), LearnerServiceError> {
     let cfg = &config.train;
-    std::fs::create_dir_all(&config.out)
-        .with_context(|| format!("creating the run directory {}", config.out.display()))?;
+    std::fs::create_dir_all(&config.out).map_err(|source| LearnerServiceError::Io {
+        what: "creating the run directory",
+        path: config.out.clone(),
+        source,
+    })?;
     let stale = fsio::remove_stale_temps(&config.out)?;
     if stale > 0 {
         info!(stale, dir = %config.out.display(), "removed temporary files a crash left behind");
@@ -89,7 +95,8 @@ pub async fn run(
             (agent, state)
         }
         None => {
-            let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)?;
+            let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)
+                .map_err(learner("creating the agent"))?;
             (agent, LearnerState::default())
         }
     };
@@ -112,7 +119,9 @@ pub async fn run(
         .store(state.policy_version, Ordering::Relaxed);
     let (policy_tx, policy_rx) = watch::channel::<Option<Arc<PolicyWeights>>>(None);
     if state.policy_version > 0 {
-        let bytes = agent.policy_bytes()?;
+        let bytes = agent
+            .policy_bytes()
+            .map_err(learner("serialising the resumed policy"))?;
         policy_tx.send_replace(Some(Arc::new(PolicyWeights {
             version: state.policy_version,
             learner_step: state.updates,
@@ -188,6 +197,10 @@ pub async fn run(
             let r = t.run();
             let _ = done_tx.send(());
             r
+        })
+        .map_err(|e| LearnerServiceError::Task {
+            what: "starting the update thread",
+            reason: e.to_string(),
         })?;
     tokio::select! {
         () = shutdown => info!("stop requested"),
@@ -198,8 +211,15 @@ pub async fn run(
     // sampler and the poll; open connections drain meanwhile.
     let served = serving.shut_down(DRAIN_GRACE).await;
     let trained = tokio::task::spawn_blocking(move || trainer.join())
-        .await?
-        .map_err(|_| anyhow::anyhow!("the update thread panicked"))?;
+        .await
+        .map_err(|e| LearnerServiceError::Task {
+            what: "joining the update thread",
+            reason: e.to_string(),
+        })?
+        .map_err(|_| LearnerServiceError::Task {
+            what: "the update thread",
+            reason: "it panicked".into(),
+        })?;
     let _ = sampler.await;
     let _ = poller.await;
     info!(

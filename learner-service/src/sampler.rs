@@ -6,8 +6,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use acrnav_ops::client::pause;
-use acrnav_proto::v1::monitor_client::MonitorClient;
-use acrnav_proto::v1::replay_client::ReplayClient;
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::{SampleStreamRequest, SampledBatch, StatsRequest};
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, warn};
@@ -25,15 +24,12 @@ pub(crate) async fn inserters_loop(
     shared: Arc<Shared>,
     stop: CancellationToken,
 ) {
-    let Ok(endpoint) = security.endpoint(&addr) else {
-        return; // sample_loop reports the bad address
-    };
+    let connector = Connector::new(security).until(stop.clone());
     while !stop.is_cancelled() {
-        let Ok(channel) = acrnav_ops::client::connect_with_backoff(&endpoint, None, &stop).await
-        else {
+        // A bad address is reported by sample_loop; stopping ends both.
+        let Ok(mut client) = connector.monitor(&addr).await else {
             return;
         };
-        let mut client = MonitorClient::new(security.channel(channel));
         while !stop.is_cancelled() {
             let stats = tokio::select! {
                 () = stop.cancelled() => return,
@@ -83,23 +79,19 @@ pub(crate) async fn sample_loop(
     shared: Arc<Shared>,
     stop: CancellationToken,
 ) {
-    let endpoint = match security.endpoint(&addr) {
-        Ok(e) => e,
-        Err(e) => {
-            warn!(%addr, error = %e, "cannot connect to the replay-server");
-            return;
-        }
-    };
+    let connector = Connector::new(security).until(stop.clone());
     while !stop.is_cancelled() {
-        let channel = match acrnav_ops::client::connect_with_backoff(&endpoint, None, &stop).await {
-            Ok(c) => security.channel(c),
+        let mut client = match connector.replay(&addr).await {
+            Ok(c) => c,
+            Err(e) if e.is_stopped() => {
+                debug!(%addr, "stopped connecting to the replay-server");
+                return;
+            }
             Err(e) => {
-                debug!(%addr, error = %e, "stopped connecting to the replay-server");
+                warn!(%addr, error = %e, "cannot connect to the replay-server");
                 return;
             }
         };
-        let mut client =
-            ReplayClient::new(channel).max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
         let mut stream = match client
             .sample_stream(SampleStreamRequest {
                 batch_size,

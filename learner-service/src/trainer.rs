@@ -11,13 +11,16 @@ use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, TensorBatch, UpdateStats};
 use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
 use acrnav_proto::v1::{PolicyWeights, SampledBatch};
-use anyhow::Context as _;
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, warn};
 
 use crate::checkpoint::{LEARNER_STATE, checkpoint_dir};
+use crate::error::{LearnerServiceError, learner};
 use crate::state::{ACT_DIM, LearnerState, Shared};
+
+/// The update thread's metrics, one JSON line per log interval, in the run directory.
+const METRICS_FILE: &str = "learner-metrics.jsonl";
 
 /// The update thread's state; [`TrainThread::run`] is its body, until `stop`, `max_updates` or
 /// the sampler's end, always finishing with a publish and a checkpoint.
@@ -36,12 +39,9 @@ pub(crate) struct TrainThread {
 }
 
 impl TrainThread {
-    pub(crate) fn run(mut self) -> anyhow::Result<()> {
+    pub(crate) fn run(mut self) -> Result<(), LearnerServiceError> {
         let shm = match &self.shm {
-            Some((run, limits)) => Some(
-                ShmPolicyPublisher::new(run, "learner", limits)
-                    .context("opening the shared-memory policy service")?,
-            ),
+            Some((run, limits)) => Some(ShmPolicyPublisher::new(run, "learner", limits)?),
             None => None,
         };
         let current = self.policy_tx.borrow().clone();
@@ -56,12 +56,16 @@ impl TrainThread {
                 &w.safetensors,
             )?;
         }
-        let metrics_path = self.out.join("learner-metrics.jsonl");
+        let metrics_path = self.out.join(METRICS_FILE);
         let mut metrics = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(&metrics_path)
-            .with_context(|| format!("opening {}", metrics_path.display()))?;
+            .map_err(|source| LearnerServiceError::Io {
+                what: "opening",
+                path: metrics_path.clone(),
+                source,
+            })?;
         let mut last_ck = Instant::now();
         let mut last_log = Instant::now();
         let mut window: Vec<UpdateStats> = Vec::new();
@@ -159,8 +163,11 @@ impl TrainThread {
         l.alpha = s.alpha.or(l.alpha);
     }
 
-    fn publish(&self, shm: Option<&ShmPolicyPublisher>) -> anyhow::Result<()> {
-        let bytes = self.agent.policy_bytes()?;
+    fn publish(&self, shm: Option<&ShmPolicyPublisher>) -> Result<(), LearnerServiceError> {
+        let bytes = self
+            .agent
+            .policy_bytes()
+            .map_err(learner("serialising the policy"))?;
         let version = self.shared.version.fetch_add(1, Ordering::Relaxed) + 1;
         let step = self.shared.updates.load(Ordering::Relaxed);
         if let Some(p) = shm
@@ -178,7 +185,11 @@ impl TrainThread {
         Ok(())
     }
 
-    fn log(&self, out: &mut std::fs::File, window: &[UpdateStats]) -> anyhow::Result<()> {
+    fn log(
+        &self,
+        out: &mut std::fs::File,
+        window: &[UpdateStats],
+    ) -> Result<(), LearnerServiceError> {
         use std::io::Write as _;
         if window.is_empty() {
             return Ok(());
@@ -199,7 +210,11 @@ impl TrainThread {
             "acr_boundary": mean(&|s| s.acr_boundary),
             "alpha": mean(&|s| s.alpha),
         });
-        writeln!(out, "{line}").context("writing learner metrics")?;
+        writeln!(out, "{line}").map_err(|source| LearnerServiceError::Io {
+            what: "writing",
+            path: self.out.join(METRICS_FILE),
+            source,
+        })?;
         Ok(())
     }
 
@@ -207,13 +222,13 @@ impl TrainThread {
     /// `learner.new/` and `learner.old/`, each step flushed to disk before the next
     /// ([`fsio::CheckpointDir`]): a kill or a power cut at any point leaves one complete set, and
     /// a failure (disk full) leaves the previous checkpoint as it was.
-    fn checkpoint(&self) -> anyhow::Result<()> {
+    fn checkpoint(&self) -> Result<(), LearnerServiceError> {
         let state = LearnerState {
             policy_version: self.shared.version.load(Ordering::Relaxed),
             updates: self.shared.updates.load(Ordering::Relaxed),
             batches: self.shared.batches.load(Ordering::Relaxed),
         };
-        let json = serde_json::to_string_pretty(&state)?;
+        let json = serde_json::to_string_pretty(&state).expect("the learner state serialises");
         let ck = checkpoint_dir(&self.out);
         ck.write(
             |dir| {
@@ -225,10 +240,13 @@ impl TrainThread {
             },
             &mut fsio::no_failpoint,
         )
-        .with_context(|| format!("writing the learner checkpoint {}", ck.path().display()))?;
+        .map_err(learner(format!(
+            "writing the learner checkpoint {}",
+            ck.path().display()
+        )))?;
         self.agent
             .export_policy(&self.out.join("policy.safetensors"))
-            .context("exporting the policy")?;
+            .map_err(learner("exporting the policy"))?;
         self.shared.checkpoints.fetch_add(1, Ordering::Relaxed);
         debug!(updates = state.updates, "checkpoint written");
         Ok(())

@@ -36,4 +36,10 @@ pub enum LearnerError {
     /// A batch or observation has the wrong shape or non-finite values.
     #[error("invalid input: {0}")]
     Input(String),
+    /// The replay buffer refused a shape, a batch or a sample (its error names which).
+    #[error(transparent)]
+    Replay(#[from] acrnav_replay::ReplayError),
+    /// The simulator refused an action or a scenario (its error names which).
+    #[error(transparent)]
+    Sim(#[from] acrnav_sim::SimError),
 }

@@ -223,9 +223,7 @@ impl Rollout {
             self.actions.copy_from_slice(&a);
         }
         self.robot.to_physical(&self.actions, &mut self.physical);
-        self.venv
-            .step(&self.physical)
-            .map_err(|e| LearnerError::Input(e.to_string()))?;
+        self.venv.step(&self.physical)?;
         self.ended.clear();
         for i in 0..n {
             let done = self.venv.terminated[i] || self.venv.truncated[i];

@@ -443,8 +443,7 @@ impl Trainer {
         let text = toml::to_string_pretty(&cfg).expect("config serialises");
         std::fs::write(dir.join("config.toml"), text).map_err(io_err(dir))?;
         let agent = Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), cfg.seed)?;
-        let replay = ReplayBuffer::new(cfg.train.replay_capacity, cfg.layout().obs_dim(), ACT_DIM)
-            .map_err(|e| LearnerError::Input(e.to_string()))?;
+        let replay = ReplayBuffer::new(cfg.train.replay_capacity, cfg.layout().obs_dim(), ACT_DIM)?;
         Self::assemble(
             cfg,
             dir,
@@ -478,8 +477,7 @@ impl Trainer {
                 message: e.to_string(),
             })?
         } else {
-            ReplayBuffer::new(cfg.train.replay_capacity, cfg.layout().obs_dim(), ACT_DIM)
-                .map_err(|e| LearnerError::Input(e.to_string()))?
+            ReplayBuffer::new(cfg.train.replay_capacity, cfg.layout().obs_dim(), ACT_DIM)?
         };
         let word_pos: u128 = state.rng_word_pos.parse().unwrap_or(0);
         let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
@@ -599,9 +597,7 @@ impl Trainer {
                     self.recent.pop_front();
                 }
             }
-            self.replay
-                .push_batch(self.rollout.transitions())
-                .map_err(|e| LearnerError::Input(e.to_string()))?;
+            self.replay.push_batch(self.rollout.transitions())?;
             self.state.env_steps += n as u64;
 
             if self.state.env_steps >= self.cfg.train.warmup_steps
@@ -642,9 +638,7 @@ impl Trainer {
 
     /// One gradient update from a uniformly sampled batch.
     pub fn update_once(&mut self) -> Result<UpdateStats, LearnerError> {
-        self.replay
-            .sample_into(&mut self.batch, &mut self.rng)
-            .map_err(|e| LearnerError::Input(e.to_string()))?;
+        self.replay.sample_into(&mut self.batch, &mut self.rng)?;
         let b = &self.batch;
         let tb = TensorBatch::from_slices(
             &b.obs,

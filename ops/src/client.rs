@@ -1,7 +1,8 @@
 //! Client endpoints that never hang: a connect timeout, HTTP/2 keep-alive pings that notice a
 //! dead peer, wide flow-control windows, and connection with exponential backoff.
 //!
-//! Build endpoints with [`crate::Security::endpoint`] (it applies [`configure`] and TLS).
+//! The pieces [`crate::connect::Connector`] puts together: clients connect through it, and it
+//! builds endpoints with [`crate::Security::endpoint`] (which applies [`configure`] and TLS).
 
 use std::time::Duration;
 
@@ -108,7 +109,7 @@ pub async fn connect_with_backoff(
         attempts += 1;
         let last_error = match endpoint.connect().await {
             Ok(c) => return Ok(c),
-            Err(e) => crate::security::error_chain(&e),
+            Err(e) => crate::error::error_chain(&e),
         };
         debug!(%uri, attempts, error = %last_error, "connect failed; retrying");
         let waited = start.elapsed();

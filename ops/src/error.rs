@@ -76,3 +76,15 @@ pub enum OpsError {
         reason: String,
     },
 }
+
+/// An error with its sources, `: `-joined (tonic's transport errors hide the cause).
+pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cur = c.source();
+    }
+    s
+}

@@ -10,7 +10,8 @@
 //!   request reaches the service, so it changes nothing.
 //! - **Clients** ([`client`]): endpoints with connect timeouts, HTTP/2 keep-alive (a dead peer
 //!   is noticed within [`client::KEEPALIVE_TIMEOUT`] instead of a hang), wide flow-control
-//!   windows, and connection with exponential backoff.
+//!   windows, and connection with exponential backoff; every client is built by one
+//!   [`connect::Connector`].
 //! - **Metrics** ([`metrics`]): the component's `Monitor/GetStats` rendered in the Prometheus
 //!   text format on `GET /metrics` of a plain HTTP listener (`--metrics-listen`).
 //! - **Health for probes**: kubelet's native gRPC probes cannot speak TLS, so `--health-listen`
@@ -21,6 +22,8 @@
 //! - [`security`]: the settings, [`Security`], the server check, [`security::AuthLayer`], and
 //!   the client side, [`security::TokenInterceptor`].
 //! - [`client`]: endpoint settings, [`client::configure`], and [`client::connect_with_backoff`].
+//! - [`connect`]: the one way clients connect, [`connect::Connector`] (security, longest wait,
+//!   stop token) and its typed clients with the message limits.
 //! - [`metrics`]: the text format, [`metrics::render`], and the endpoint, [`metrics::serve`].
 //! - [`limits`]: connections per server and per peer address, streams per connection;
 //!   [`incoming`], the accepted-connection stream every server serves from.
@@ -32,10 +35,14 @@
 //! - [`process`]: a server binary's first steps: [`process::init_logging`],
 //!   [`process::serve`] (runtime, signals, ops, listener, then the library's `run`) and
 //!   [`process::bind_announced`] (bind, announce, address file).
+//! - [`children`]: child processes of a supervisor or a benchmark ([`children::spawn`],
+//!   [`children::wait_addr`], [`children::respawn`], [`children::stop`]).
 //! - [`shutdown_signal`]: Ctrl-C / SIGTERM handlers, registered before the server starts.
 
 pub mod certs;
+pub mod children;
 pub mod client;
+pub mod connect;
 pub mod error;
 pub mod limits;
 pub mod metrics;

@@ -37,6 +37,7 @@ use tower::{Layer, Service};
 use tracing::warn;
 
 use crate::OpsError;
+use crate::error::error_chain;
 
 /// Environment variable holding the shared token.
 pub const TOKEN_ENV: &str = "ACRNAV_TOKEN";
@@ -547,18 +548,6 @@ fn token_from_file(path: &Path, what: &str) -> Result<Token, OpsError> {
         ))
     })?;
     Token::parse(&text, &format!("{} ({what})", path.display()))
-}
-
-/// An error with its sources, `: `-joined (tonic's transport errors hide the cause).
-pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
-        cur = c.source();
-    }
-    s
 }
 
 #[cfg(test)]

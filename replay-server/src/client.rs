@@ -1,5 +1,6 @@
 //! Client helpers for the actor-worker, the learner and tools: connect to a server that may
-//! not be up yet, with exponential backoff bounded by a total wait.
+//! not be up yet, with exponential backoff bounded by a total wait. Shorthands for
+//! [`acrnav_ops::connect::Connector`], which every acrnav client connects through.
 //!
 //! ```no_run
 //! # async fn f() -> Result<(), Box<dyn std::error::Error>> {
@@ -13,10 +14,11 @@
 //!
 //! With TLS and the token: [`secure_replay_client`] and an [`acrnav_ops::Security`].
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use acrnav_ops::Security;
-use acrnav_ops::client::ConnectError;
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::replay_client::ReplayClient;
 use tonic::transport::Channel;
@@ -24,18 +26,8 @@ use tonic::transport::Channel;
 pub use acrnav_ops::client::{
     CONNECTION_WINDOW_BYTES, FIRST_BACKOFF, MAX_BACKOFF, STREAM_WINDOW_BYTES,
 };
+pub use acrnav_ops::connect::ClientError;
 pub use acrnav_ops::{AuthChannel, OpsError};
-
-/// Why no connection was made.
-#[derive(Debug, thiserror::Error)]
-pub enum ClientError {
-    /// The address or the TLS settings are unusable.
-    #[error(transparent)]
-    Settings(#[from] OpsError),
-    /// Every attempt failed until the wait ran out.
-    #[error(transparent)]
-    Unreachable(#[from] ConnectError),
-}
 
 /// `host:port` as `http://host:port`; addresses with a scheme are kept.
 pub fn endpoint_uri(addr: &str) -> String {
@@ -46,7 +38,7 @@ pub fn endpoint_uri(addr: &str) -> String {
 /// ([`FIRST_BACKOFF`] doubling to [`MAX_BACKOFF`]) until `max_wait` has passed. At least one
 /// attempt is made.
 pub async fn connect_with_backoff(addr: &str, max_wait: Duration) -> Result<Channel, ClientError> {
-    connect(addr, max_wait, &Security::insecure()).await
+    Connector::insecure().max_wait(max_wait).connect(addr).await
 }
 
 /// [`connect_with_backoff`] with `security`'s TLS settings (the token is added by
@@ -56,13 +48,10 @@ pub async fn connect(
     max_wait: Duration,
     security: &Security,
 ) -> Result<Channel, ClientError> {
-    let endpoint = security.endpoint(addr)?;
-    Ok(acrnav_ops::client::connect_with_backoff(
-        &endpoint,
-        Some(max_wait),
-        &tokio_util::sync::CancellationToken::new(),
-    )
-    .await?)
+    Connector::new(Arc::new(security.clone()))
+        .max_wait(max_wait)
+        .connect(addr)
+        .await
 }
 
 /// A `Replay` client on a new connection (see [`connect_with_backoff`]), with message limits
@@ -70,11 +59,8 @@ pub async fn connect(
 pub async fn replay_client(
     addr: &str,
     max_wait: Duration,
-) -> Result<ReplayClient<Channel>, ClientError> {
-    let channel = connect_with_backoff(addr, max_wait).await?;
-    Ok(ReplayClient::new(channel)
-        .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES))
+) -> Result<ReplayClient<AuthChannel>, ClientError> {
+    Connector::insecure().max_wait(max_wait).replay(addr).await
 }
 
 /// A `Replay` client with `security`'s TLS and token.
@@ -83,18 +69,16 @@ pub async fn secure_replay_client(
     max_wait: Duration,
     security: &Security,
 ) -> Result<ReplayClient<AuthChannel>, ClientError> {
-    let channel = security.channel(connect(addr, max_wait, security).await?);
-    Ok(ReplayClient::new(channel)
-        .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES))
+    Connector::new(Arc::new(security.clone()))
+        .max_wait(max_wait)
+        .replay(addr)
+        .await
 }
 
 /// A `Monitor` client on a new connection (see [`connect_with_backoff`]).
 pub async fn monitor_client(
     addr: &str,
     max_wait: Duration,
-) -> Result<MonitorClient<Channel>, ClientError> {
-    Ok(MonitorClient::new(
-        connect_with_backoff(addr, max_wait).await?,
-    ))
+) -> Result<MonitorClient<AuthChannel>, ClientError> {
+    Connector::insecure().max_wait(max_wait).monitor(addr).await
 }

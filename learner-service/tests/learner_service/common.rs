@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use acrnav_proto::v1::monitor_client::MonitorClient;
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::{Stats, StatsRequest};
 
 /// A binary of the workspace, next to this crate's `learner`.
@@ -208,7 +208,9 @@ pub fn rt() -> tokio::runtime::Runtime {
 }
 
 pub async fn stats(addr: &str) -> Option<Stats> {
-    let mut c = MonitorClient::connect(format!("http://{addr}"))
+    let mut c = Connector::insecure()
+        .max_wait(Duration::ZERO)
+        .monitor(addr)
         .await
         .ok()?;
     c.get_stats(StatsRequest {})

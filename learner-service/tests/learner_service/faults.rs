@@ -288,7 +288,7 @@ fn batch(n: u32, seq: u64) -> TransitionBatch {
     }
 }
 
-async fn insert(c: &mut ReplayClient<tonic::transport::Channel>, batches: u32, first_seq: u64) {
+async fn insert(c: &mut ReplayClient<acrnav_ops::AuthChannel>, batches: u32, first_seq: u64) {
     let msgs: Vec<_> = (0..batches)
         .map(|i| batch(250, first_seq + u64::from(i)))
         .collect();
@@ -353,11 +353,11 @@ fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
     let addr = wait_addr(&d.join("replay.addr"), &mut replay);
     let rt = rt();
     rt.block_on(async {
-        let mut c = ReplayClient::connect(format!("http://{addr}"))
+        let mut c = acrnav_ops::connect::Connector::insecure()
+            .max_wait(Duration::from_secs(20))
+            .replay(&addr)
             .await
-            .expect("connect")
-            .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
-            .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
+            .expect("connect");
         insert(&mut c, 2, 0).await;
         let first = c
             .checkpoint(CheckpointRequest {})

@@ -1,12 +1,17 @@
 //! The replay-server, the learner and an actor in this test's process, through their library
 //! `run`s on port 0 (no binaries, no shared memory): the learner stops by itself at
 //! `--max-updates` with its final checkpoint and policy, the actor swapped in the policies it
-//! published, and every `run` returns `Ok` at its shutdown.
+//! published, and every `run` returns `Ok` at its shutdown. And the pacing count: made-up
+//! reporters beside an actor that inserts do not count as active actors.
 
 use std::time::Duration;
 
 use acrnav_learner_service::{LearnerArgs, LearnerState};
+use acrnav_ops::AuthChannel;
 use acrnav_ops::Ops;
+use acrnav_ops::connect::Connector;
+use acrnav_proto::v1::policy_client::PolicyClient;
+use acrnav_proto::v1::{ActorReport, TransitionBatch};
 use clap::Parser;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
@@ -14,6 +19,37 @@ use tokio_util::sync::CancellationToken;
 use super::common::{get, run_name, stats, write_config};
 
 const UPDATES: u64 = 40;
+
+type Served<E> = tokio::task::JoinHandle<Result<(), E>>;
+
+/// A replay-server on port 0 for `obs_dim`-float observations, gRPC only, sampling from 300
+/// transitions on; it stops when the token is cancelled.
+async fn start_replay(
+    obs_dim: usize,
+) -> (
+    std::net::SocketAddr,
+    CancellationToken,
+    Served<acrnav_replay_server::ServerError>,
+) {
+    let mut rc = acrnav_replay_server::ServerConfig {
+        obs_dim,
+        act_dim: acrnav_sim::ACT_DIM,
+        capacity: 50_000,
+        seed: Some(1),
+        ..acrnav_replay_server::ServerConfig::default()
+    };
+    rc.shm.enabled = false;
+    rc.rate_limiter.min_size_to_sample = 300;
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let stop = CancellationToken::new();
+    let served = tokio::spawn(acrnav_replay_server::run(
+        rc,
+        listener,
+        stop.clone().cancelled_owned(),
+    ));
+    (addr, stop, served)
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replay_learner_and_actor_train_in_one_process() {
@@ -44,23 +80,7 @@ async fn replay_learner_and_actor_train_in_one_process() {
     .expect("learner config");
     let obs_dim = learner.train.layout().obs_dim();
 
-    let mut rc = acrnav_replay_server::ServerConfig {
-        obs_dim,
-        act_dim: acrnav_sim::ACT_DIM,
-        capacity: 50_000,
-        seed: Some(1),
-        ..acrnav_replay_server::ServerConfig::default()
-    };
-    rc.shm.enabled = false;
-    rc.rate_limiter.min_size_to_sample = 300;
-    let replay_listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
-    let replay_addr = replay_listener.local_addr().expect("addr");
-    let replay_stop = CancellationToken::new();
-    let replay = tokio::spawn(acrnav_replay_server::run(
-        rc,
-        replay_listener,
-        replay_stop.clone().cancelled_owned(),
-    ));
+    let (replay_addr, replay_stop, replay) = start_replay(obs_dim).await;
 
     let learner = acrnav_learner_service::LearnerConfig {
         replay: format!("http://{replay_addr}"),
@@ -133,6 +153,132 @@ async fn replay_learner_and_actor_train_in_one_process() {
         .expect("the actor stops")
         .expect("join")
         .expect("the actor's run");
+    replay_stop.cancel();
+    tokio::time::timeout(Duration::from_secs(30), replay)
+        .await
+        .expect("the replay-server stops")
+        .expect("join")
+        .expect("the replay-server's run");
+}
+
+/// `Policy/Report` as `id`; the learner's answer, the active actors the pacing divides by.
+async fn report(policy: &mut PolicyClient<AuthChannel>, id: &str) -> u32 {
+    policy
+        .report(ActorReport {
+            actor_id: id.to_owned(),
+            policy_version: 0,
+            env_steps: 0,
+            episodes: 0,
+        })
+        .await
+        .expect("report")
+        .into_inner()
+        .active_actors
+}
+
+/// A token holder that reports made-up actor ids does not divide the honest actors' pacing
+/// budget (issue 12, item 5), through the real services: the learner counts only the reporters
+/// the replay-server saw inserting (`Monitor/GetStats`, polled every 2 s), so with 20 made-up
+/// reporters beside one actor that also inserts, every `Policy/Report` answer settles at 1.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn made_up_reporters_do_not_count_as_active_actors() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let cfg = write_config(d, 1).display().to_string();
+    let out = d.join("run");
+    let learner = LearnerArgs::try_parse_from([
+        "learner",
+        "--config",
+        &cfg,
+        "--replay",
+        "http://127.0.0.1:1",
+        "--out",
+        &out.display().to_string(),
+        "--no-shm",
+        "--checkpoint-every-s",
+        "0",
+        "--run",
+        &run_name("inproc-active"),
+    ])
+    .expect("learner flags")
+    .to_config()
+    .expect("learner config");
+    let obs_dim = learner.train.layout().obs_dim();
+    let (replay_addr, replay_stop, replay) = start_replay(obs_dim).await;
+    let learner = acrnav_learner_service::LearnerConfig {
+        replay: format!("http://{replay_addr}"),
+        ..learner
+    };
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let learner_addr = listener.local_addr().expect("addr").to_string();
+    let learner_stop = CancellationToken::new();
+    let served = tokio::spawn(acrnav_learner_service::run(
+        learner,
+        listener,
+        Ops::default(),
+        learner_stop.clone().cancelled_owned(),
+    ));
+
+    let connector = Connector::insecure().max_wait(Duration::from_secs(20));
+    let mut policy = connector.policy(&learner_addr).await.expect("learner");
+    // The honest actor inserts (as the replay-server sees it) and reports; the others only report.
+    let mut replay_client = connector
+        .replay(&replay_addr.to_string())
+        .await
+        .expect("replay");
+    let n = 64u32;
+    let batch = TransitionBatch {
+        obs_dim: obs_dim as u32,
+        act_dim: acrnav_sim::ACT_DIM as u32,
+        count: n,
+        obs: vec![0.5; n as usize * obs_dim],
+        actions: vec![0.1; n as usize * acrnav_sim::ACT_DIM],
+        rewards: vec![1.0; n as usize],
+        next_obs: vec![0.25; n as usize * obs_dim],
+        terminated: vec![false; n as usize],
+        truncated: vec![false; n as usize],
+        actor_id: "honest".into(),
+        policy_version: 0,
+        seq: 0,
+        episodes: Vec::new(),
+    };
+    let mut acks = replay_client
+        .insert(tokio_stream::iter([batch]))
+        .await
+        .expect("insert")
+        .into_inner();
+    let ack = acks.message().await.expect("ack").expect("one ack");
+    assert_eq!(ack.accepted, n);
+
+    // Until the learner's poll has seen the insert, the reports alone count (up to 21).
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let mut answers = vec![report(&mut policy, "honest").await];
+        for i in 0..20 {
+            answers.push(report(&mut policy, &format!("made-up-{i}")).await);
+        }
+        if answers.iter().all(|a| *a == 1) {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "active_actors never settled at 1, the honest inserter: last answers {answers:?} \
+             (the honest actor's first)"
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    // The learner heard from all 21: the filter, not a missing report, made the answer 1.
+    let heard = stats(&learner_addr)
+        .await
+        .expect("the learner's monitoring");
+    assert_eq!(heard.actors.len(), 21, "{:?}", heard.actors);
+
+    learner_stop.cancel();
+    tokio::time::timeout(Duration::from_secs(60), served)
+        .await
+        .expect("the learner stops")
+        .expect("join")
+        .expect("the learner's run");
     replay_stop.cancel();
     tokio::time::timeout(Duration::from_secs(30), replay)
         .await

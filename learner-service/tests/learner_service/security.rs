@@ -3,11 +3,11 @@
 //! stay readable; Prometheus metrics and the plaintext health listener work beside TLS.
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Duration;
 
 use acrnav_ops::Security;
-use acrnav_proto::v1::monitor_client::MonitorClient;
-use acrnav_proto::v1::policy_client::PolicyClient;
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::{
     ActorReport, CheckpointRequest, GetPolicyRequest, ReplayInfoRequest, SampleRequest, Stats,
     StatsRequest, TransitionBatch, WatchPolicyRequest,
@@ -52,8 +52,11 @@ fn tls_server(args: Vec<String>, f: &Files) -> Vec<String> {
 }
 
 async fn secure_stats(addr: &str, sec: &Security) -> Option<Stats> {
-    let ch = sec.endpoint(addr).ok()?.connect().await.ok()?;
-    MonitorClient::new(sec.channel(ch))
+    Connector::new(Arc::new(sec.clone()))
+        .max_wait(Duration::ZERO)
+        .monitor(addr)
+        .await
+        .ok()?
         .get_stats(StatsRequest {})
         .await
         .ok()
@@ -199,12 +202,11 @@ fn without_the_token_nothing_changes_and_with_it_everything_works() {
         );
         assert!(http_get(mport, "/other").starts_with("HTTP/1.1 404"));
         // The plaintext health listener, for kubelet's probes.
-        let ch = tonic::transport::Endpoint::from_shared(format!("http://127.0.0.1:{hport}"))
-            .expect("uri")
-            .connect()
+        let h = Connector::insecure()
+            .max_wait(Duration::ZERO)
+            .health(&format!("127.0.0.1:{hport}"))
             .await
-            .expect("health connect");
-        let h = tonic_health::pb::health_client::HealthClient::new(ch)
+            .expect("health connect")
             .check(tonic_health::pb::HealthCheckRequest {
                 service: String::new(),
             })
@@ -308,13 +310,11 @@ fn a_tls_and_token_system_trains_and_an_actor_without_the_token_is_kept_out() {
         .expect("token");
     rt.block_on(async {
         for (who, sec) in [("no token", &tls), ("wrong token", &wrong)] {
-            let ch = sec
-                .endpoint(&learner_addr)
-                .expect("endpoint")
-                .connect()
+            let mut c = Connector::new(Arc::new(sec.clone()))
+                .max_wait(Duration::ZERO)
+                .policy(&learner_addr)
                 .await
                 .expect("TLS connect");
-            let mut c = PolicyClient::new(sec.channel(ch));
             let e = c.get_latest(GetPolicyRequest {}).await.expect_err(who);
             assert_eq!(e.code(), Code::Unauthenticated, "GetLatest with {who}");
             let e = c

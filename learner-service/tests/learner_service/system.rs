@@ -5,11 +5,10 @@
 
 use std::time::Duration;
 
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::SampleRequest;
-use acrnav_proto::v1::replay_client::ReplayClient;
 use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_check_response::ServingStatus;
-use tonic_health::pb::health_client::HealthClient;
 
 use super::common::{
     Proc, actor_args, eventually, get, learner_args, replay_args_dim, rt, run_name, stats,
@@ -19,14 +18,13 @@ use super::common::{
 const ACTORS: usize = 3;
 
 async fn serving(addr: &str) -> bool {
-    let Ok(channel) = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
-        .expect("uri")
-        .connect()
+    let Ok(mut c) = Connector::insecure()
+        .max_wait(Duration::ZERO)
+        .health(addr)
         .await
     else {
         return false;
     };
-    let mut c = HealthClient::new(channel);
     c.check(HealthCheckRequest {
         service: String::new(),
     })
@@ -143,7 +141,9 @@ fn system_run(tag: &str, extra: &str, obs_dim: usize) {
 
     // Shapes and values of what arrived.
     let batch = rt.block_on(async {
-        let mut c = ReplayClient::connect(format!("http://{replay_addr}"))
+        let mut c = Connector::insecure()
+            .max_wait(Duration::from_secs(20))
+            .replay(&replay_addr)
             .await
             .expect("connect");
         c.sample(SampleRequest { batch_size: 64 })

@@ -9,11 +9,11 @@ use acrnav_proto::v1;
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::replay_client::ReplayClient;
 use acrnav_replay::TransitionView;
+pub use acrnav_replay_server::client::AuthChannel;
 use acrnav_replay_server::{ServerConfig, ServerError, client};
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
-use tonic::transport::Channel;
 
 pub const OD: usize = 3;
 pub const AD: usize = 2;
@@ -55,13 +55,13 @@ impl TestServer {
         }
     }
 
-    pub async fn replay(&self) -> ReplayClient<Channel> {
+    pub async fn replay(&self) -> ReplayClient<AuthChannel> {
         client::replay_client(&self.addr.to_string(), Duration::from_secs(20))
             .await
             .unwrap()
     }
 
-    pub async fn monitor(&self) -> MonitorClient<Channel> {
+    pub async fn monitor(&self) -> MonitorClient<AuthChannel> {
         client::monitor_client(&self.addr.to_string(), Duration::from_secs(20))
             .await
             .unwrap()
@@ -235,7 +235,7 @@ pub fn check_view(v: &TransitionView<'_>, k: usize) {
 /// Streams `batches` on one `Insert` call; returns the acks, or the status the stream ended
 /// with (and the acks received before it).
 pub async fn insert(
-    client: &mut ReplayClient<Channel>,
+    client: &mut ReplayClient<AuthChannel>,
     batches: Vec<v1::TransitionBatch>,
 ) -> (Vec<v1::InsertAck>, Option<tonic::Status>) {
     let mut acks = Vec::new();
@@ -254,7 +254,7 @@ pub async fn insert(
 
 /// Inserts and expects every batch acknowledged.
 pub async fn insert_ok(
-    client: &mut ReplayClient<Channel>,
+    client: &mut ReplayClient<AuthChannel>,
     batches: Vec<v1::TransitionBatch>,
 ) -> Vec<v1::InsertAck> {
     let n = batches.len();

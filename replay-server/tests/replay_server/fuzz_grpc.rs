@@ -125,7 +125,7 @@ struct Fixture {
     rt: Runtime,
     server: TestServer,
     /// The connection for the snapshots, made once.
-    monitor: MonitorClient<Channel>,
+    monitor: MonitorClient<AuthChannel>,
     /// The snapshot taken at the end of the last case that passed (each unary call costs a
     /// round trip of tens of milliseconds, so a case reuses it as its "before").
     last: Mutex<Option<Snapshot>>,

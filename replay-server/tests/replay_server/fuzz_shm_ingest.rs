@@ -14,7 +14,6 @@ use acrnav_proto::v1;
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
-use tonic::transport::Channel;
 
 use crate::common::*;
 
@@ -104,7 +103,7 @@ struct Counts {
 
 /// The ingest's counters. Panics after 10 s without an answer (the server runs in its own
 /// runtime, so a handler stuck behind the ingest thread cannot stall this one's timer).
-async fn counts(monitor: &MonitorClient<Channel>) -> Counts {
+async fn counts(monitor: &MonitorClient<AuthChannel>) -> Counts {
     let mut monitor = monitor.clone();
     let s = tokio::time::timeout(
         Duration::from_secs(10),

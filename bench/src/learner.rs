@@ -1,4 +1,4 @@
-//! `acrnav bench-learner`: learner updates per second, ours and PyTorch's, side by side in one run.
+//! `acrnav-bench learner`: learner updates per second, ours and PyTorch's, side by side in one run.
 //!
 //! One update is a uniform sample of a batch from a 100,000-transition replay of random
 //! transitions and one critic step; every `policy_delay`-th update also the actor step (with the
@@ -27,7 +27,7 @@ use anyhow::{Context, Result, bail, ensure};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
-use crate::bench::cpu_model;
+use crate::sim::cpu_model;
 
 /// Transitions in the benchmark's replay (both sides).
 const REPLAY_SIZE: usize = 100_000;
@@ -56,7 +56,7 @@ impl PyMode {
     }
 }
 
-/// Arguments of `acrnav bench-learner`.
+/// Arguments of `acrnav-bench learner`.
 #[derive(Debug, clap::Args)]
 pub struct LearnerBenchArgs {
     /// Algorithms to measure (TD3-family; the PyTorch side has no SAC).

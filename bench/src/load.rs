@@ -1,9 +1,9 @@
-//! `acrnav bench-load`: the replay-server under load, with real processes (a benchmark, not a
+//! `acrnav-bench load`: the replay-server under load, with real processes (a benchmark, not a
 //! test: it measures speed and memory, it asserts nothing).
 //!
 //! Starts the real `replay-server` (gRPC only, `--no-shm`) and, unless `--learner false`, the
 //! real `learner` sampling from it (the default network, batch 256), both next to the running
-//! `acrnav`. Then `--inserters` concurrent gRPC clients, each on its own connection, stream
+//! `acrnav-bench` ([`acrnav_ops::children`]). Then `--inserters` concurrent gRPC clients, each on its own connection, stream
 //! `TransitionBatch`es of `--batch` random transitions on the bidirectional `Insert` stream with
 //! at most `--window` batches in flight, and time every batch from the moment it is handed to the
 //! stream to its `InsertAck`. Every second it records the transitions acknowledged, the resident
@@ -27,18 +27,18 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::procs::{Proc, sibling, spawn, stop, wait_addr};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
+use acrnav_ops::AuthChannel;
+use acrnav_ops::children::{Proc, sibling, spawn, stop, wait_addr};
+use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::monitor_client::MonitorClient;
-use acrnav_proto::v1::replay_client::ReplayClient;
 use acrnav_proto::v1::{ReplayInfo, ReplayInfoRequest, Stats, StatsRequest, TransitionBatch};
 use anyhow::{Context, Result, bail};
 use prost::Message as _;
 use rand::{Rng, SeedableRng};
-use tonic::transport::{Channel, Endpoint};
 
-/// Flags of `acrnav bench-load`.
+/// Flags of `acrnav-bench load`.
 #[derive(Debug, clap::Args)]
 pub struct LoadBenchArgs {
     /// Concurrent gRPC inserters, each on its own connection and `Insert` stream.
@@ -120,22 +120,12 @@ fn load_average() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-/// A plain connection with the acrnav client settings (timeouts, keep-alive, wide windows).
-async fn connect(addr: &str) -> Result<Channel> {
-    let endpoint = acrnav_ops::client::configure(
-        Endpoint::from_shared(acrnav_ops::client::endpoint_uri(addr, false))
-            .with_context(|| format!("address `{addr}`"))?,
-    );
-    acrnav_ops::client::connect_with_backoff(
-        &endpoint,
-        Some(Duration::from_secs(30)),
-        &tokio_util::sync::CancellationToken::new(),
-    )
-    .await
-    .with_context(|| format!("connecting to {addr}"))
+/// The benchmark's clients: no TLS, no token, the acrnav client settings, 30 s to come up.
+fn connector() -> Connector {
+    Connector::insecure().max_wait(Duration::from_secs(30))
 }
 
-async fn get_stats(client: &mut MonitorClient<Channel>) -> Option<Stats> {
+async fn get_stats(client: &mut MonitorClient<AuthChannel>) -> Option<Stats> {
     let mut req = tonic::Request::new(StatsRequest {});
     req.set_timeout(Duration::from_secs(2));
     client
@@ -201,10 +191,10 @@ async fn inserter(
     stop: Arc<AtomicBool>,
     acked: Arc<AtomicU64>,
 ) -> Result<InserterResult> {
-    let channel = connect(&addr).await?;
-    let mut client = ReplayClient::new(channel)
-        .max_decoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(acrnav_proto::MAX_MESSAGE_BYTES);
+    let mut client = connector()
+        .replay(&addr)
+        .await
+        .with_context(|| format!("connecting to {addr}"))?;
     let (tx, rx) = tokio::sync::mpsc::channel::<TransitionBatch>(window);
     let mut inflight: VecDeque<(u64, Instant)> = VecDeque::with_capacity(window);
     let mut latencies = Vec::with_capacity(1 << 16);
@@ -333,7 +323,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
         .map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
 }
 
-/// `acrnav bench-load`.
+/// `acrnav-bench load`.
 pub fn run(args: &LoadBenchArgs) -> Result<()> {
     if args.inserters == 0 || args.batch == 0 || args.window == 0 {
         bail!("--inserters, --batch and --window must be at least 1");
@@ -554,15 +544,26 @@ async fn measure(
     act_dim: usize,
     interrupted: &AtomicBool,
 ) -> Result<Measured> {
-    let mut replay_client = ReplayClient::new(connect(replay).await?);
+    let mut replay_client = connector()
+        .replay(replay)
+        .await
+        .with_context(|| format!("connecting to {replay}"))?;
     let info = replay_client
         .info(ReplayInfoRequest {})
         .await
         .context("Replay/Info")?
         .into_inner();
-    let mut replay_mon = MonitorClient::new(connect(replay).await?);
+    let mut replay_mon = connector()
+        .monitor(replay)
+        .await
+        .with_context(|| format!("connecting to {replay}"))?;
     let mut learner_mon = match learner {
-        Some(a) => Some(MonitorClient::new(connect(a).await?)),
+        Some(a) => Some(
+            connector()
+                .monitor(a)
+                .await
+                .with_context(|| format!("connecting to {a}"))?,
+        ),
         None => None,
     };
     let pools: Vec<Vec<TransitionBatch>> = (0..args.inserters)
@@ -604,7 +605,7 @@ async fn measure(
         })
         .collect();
     eprintln!(
-        "bench-load: {} inserters x {} transitions, window {}, capacity {}, learner {}, {} s",
+        "acrnav-bench load: {} inserters x {} transitions, window {}, capacity {}, learner {}, {} s",
         args.inserters,
         args.batch,
         args.window,
@@ -971,7 +972,7 @@ impl Report<'_> {
         writeln!(
             md,
             "Machine: {cores} cores (`nproc`), {}; {profile} build. Load average (1, 5, 15 min) at the start: {}, at the end: {}. The benchmark, the replay-server and the learner share these cores with whatever else ran (another engineer's builds and tests may have been running), so the absolute rates are lower bounds of what the replay-server can take on an idle machine.\n",
-            crate::bench::cpu_model(),
+            crate::sim::cpu_model(),
             self.load_at_start,
             self.load_at_end
         )?;
@@ -1364,7 +1365,7 @@ impl Report<'_> {
             "command": self.command,
             "profile": if cfg!(debug_assertions) { "debug" } else { "release" },
             "cores": std::thread::available_parallelism().map_or(0, usize::from),
-            "cpu_model": crate::bench::cpu_model(),
+            "cpu_model": crate::sim::cpu_model(),
             "load_average_start": self.load_at_start,
             "load_average_end": self.load_at_end,
             "params": {

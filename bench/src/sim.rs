@@ -1,4 +1,4 @@
-//! `acrnav bench`: simulator throughput, written as Markdown.
+//! `acrnav-bench sim`: simulator throughput, written as Markdown.
 //!
 //! Measures (1) one `NavEnv` on one thread stepping a scenario with precomputed random actions
 //! (policy cost excluded, resets included), (2) the LiDAR scan alone, (3) a `VecEnv` of N
@@ -13,7 +13,7 @@ use acrnav_sim::{Action, EnvConfig, NavEnv, Scenario, VecEnv};
 use anyhow::{Context, Result};
 use rand::{Rng, SeedableRng};
 
-/// Arguments of `acrnav bench`.
+/// Arguments of `acrnav-bench sim`.
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Scenarios to measure.
@@ -170,7 +170,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     writeln!(md, "# Simulator benchmark\n")?;
     writeln!(
         md,
-        "Command: `cargo run --release -p acrnav -- bench --scenarios {} --beams {} --seconds {} --envs {}`\n",
+        "Command: `cargo run --release -p acrnav-bench -- sim --scenarios {} --beams {} --seconds {} --envs {}`\n",
         args.scenarios.join(","),
         args.beams
             .iter()

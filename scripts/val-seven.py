@@ -1,0 +1,86 @@
+#!/usr/bin/env python3
+"""The seven-world validation mean of every recipe, with its seeds and its paired differences.
+
+Round 9 added val-cross (the test worlds' failure kind) to the six tuning worlds, and the choices
+from round 10 on are made on the mean over all seven. For every label (one recipe, its runs the
+seeds) under results/runs/{nav,ablations}/ with eval/val and eval/val-cross: the seven-world mean
+per seed, its mean over seeds with a 95 % CI over seeds (Student t), the six-world mean beside it,
+and the difference to the recipe's ACR-TD3 (label `ACR-TD3`) paired by training seed.
+
+    python3 scripts/val-seven.py [results/runs] > results/val-seven.md
+"""
+import glob
+import json
+import statistics
+import sys
+
+# Two-sided 95 % Student t quantiles by degrees of freedom (n - 1 seeds).
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+RECIPE = "ACR-TD3"
+
+
+def load(path):
+    d = json.load(open(path))
+    return d["label"], d["train_seed"], {r["scenario"]: r["summary"]["success_rate"] for r in d["results"]}
+
+
+def mean_ci(xs):
+    """`mean ± CI` in percent; a single seed has no interval."""
+    m = 100 * statistics.mean(xs)
+    if len(xs) < 2:
+        return f"{m:.1f} (1 seed)"
+    return f"{m:.1f} ± {100 * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5:.1f}"
+
+
+def main():
+    root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
+    runs = {}  # label -> {seed: (seven, six, worlds, run)}
+    for d in sorted(glob.glob(f"{root}/nav/*/") + glob.glob(f"{root}/ablations/*/")):
+        try:
+            label, seed, val = load(d + "eval/val/eval.json")
+            _, _, cross = load(d + "eval/val-cross/eval.json")
+        except FileNotFoundError:
+            continue
+        worlds = dict(val, **cross)
+        if len(worlds) != 7:
+            continue
+        six = statistics.mean(val.values())
+        seven = statistics.mean(worlds.values())
+        runs.setdefault(label, {})[seed] = (seven, six, worlds, d.removeprefix(root + "/").rstrip("/"))
+    if RECIPE not in runs:
+        sys.exit(f"no runs labelled {RECIPE} with eval/val and eval/val-cross under {root}")
+    base = runs[RECIPE]
+    print("# The seven-world validation mean\n")
+    print(
+        "The six tuning worlds and val-cross (scenarios/validation/, the generator), fixed sets of "
+        "500 episodes each, eval seed 1000; per recipe the mean over its training seeds ± 95 % CI "
+        f"over seeds (Student t), and the difference to the recipe's {RECIPE} paired by training "
+        "seed (points). Tuning only: the test worlds are not in it.\n"
+    )
+    print("| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to ACR-TD3, by seed |")
+    print("|---|---|---|---|---|---|---|---|")
+    order = [RECIPE] + sorted(l for l in runs if l != RECIPE)
+    for label in order:
+        by_seed = runs[label]
+        seeds = sorted(by_seed)
+        seven = [by_seed[s][0] for s in seeds]
+        six = [by_seed[s][1] for s in seeds]
+
+        def world(name):
+            return statistics.mean(by_seed[s][2][name] for s in seeds)
+
+        paired = [f"s{s} {100 * (by_seed[s][0] - base[s][0]):+.1f}" for s in seeds if s in base]
+        paired_txt = ", ".join(paired) if label != RECIPE else "(the reference)"
+        print(
+            f"| {label} | {', '.join(str(s) for s in seeds)} | {mean_ci(seven)} "
+            f"| {mean_ci(six)} | {100 * world('val-cross'):.1f} "
+            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} |"
+        )
+    print("\nRuns: " + "; ".join(
+        f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
+    ) + ".\n")
+    print(f"Made by: `python3 scripts/val-seven.py {root}`")
+
+
+if __name__ == "__main__":
+    main()
