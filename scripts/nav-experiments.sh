@@ -100,6 +100,12 @@ RUNS=(
   "ablations/reverse-priced-s0 configs/ablations/nav-reverse-priced.toml acr-td3 0 ACR-TD3 reverse-priced"
   "ablations/reverse-priced-s1 configs/ablations/nav-reverse-priced.toml acr-td3 1 ACR-TD3 reverse-priced"
   "ablations/reverse-priced-s2 configs/ablations/nav-reverse-priced.toml acr-td3 2 ACR-TD3 reverse-priced"
+  # Round 11 (results/navigation.md, Next 1): seeds 3 and 4 of the recipe and of the priced
+  # reverse, judged paired over five seeds on the seven-world mean; stated before their runs.
+  "nav/acr-td3-s3 configs/nav.toml acr-td3 3 ACR-TD3"
+  "nav/acr-td3-s4 configs/nav.toml acr-td3 4 ACR-TD3"
+  "ablations/reverse-priced-s3 configs/ablations/nav-reverse-priced.toml acr-td3 3 ACR-TD3 reverse-priced"
+  "ablations/reverse-priced-s4 configs/ablations/nav-reverse-priced.toml acr-td3 4 ACR-TD3 reverse-priced"
 )
 
 one() { # archive name, config, algo, seed, label...
@@ -196,6 +202,7 @@ case "${1:-}" in
       --note "val-cross (scenarios/validation/val-cross.toml, round 9): the test worlds' failure kind in its own layout, goals by the test worlds' rule; tuning only. Every archived recipe, each label its seeds." \
       $r/nav/*/eval/val-cross $r/ablations/*/eval/val-cross
     python3 scripts/val-predictivity.py "$r" > results/val-predictivity.md
+    python3 scripts/val-seven.py "$r" > results/val-seven.md
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
