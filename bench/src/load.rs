@@ -92,6 +92,10 @@ pub struct LoadBenchArgs {
     /// for batches during checkpoints beside those outside them.
     #[arg(long, default_value_t = 0.0)]
     pub checkpoint_every_s: f64,
+    /// The replay-server's `--checkpoint-writer-nice` (how much nicer than the server its
+    /// checkpoint writer thread runs; 0 = as the server; unset = the server's default).
+    #[arg(long)]
+    pub checkpoint_writer_nice: Option<i32>,
 }
 
 /// A `kB` field of `/proc/<pid>/status` (`VmRSS`, `VmHWM`), in KiB.
@@ -394,6 +398,9 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
                 "--checkpoint-dir".into(),
                 work.join("replay-checkpoint").display().to_string(),
             ]);
+        }
+        if let Some(n) = args.checkpoint_writer_nice {
+            replay_args.extend(["--checkpoint-writer-nice".into(), n.to_string()]);
         }
         procs.push(spawn(
             &replay_bin,
@@ -982,7 +989,14 @@ impl Report<'_> {
             a.capacity,
             a.min_size_to_sample,
             if a.checkpoint_every_s > 0.0 {
-                format!("a checkpoint every {} s", a.checkpoint_every_s)
+                format!(
+                    "a checkpoint every {} s, its writer thread {}",
+                    a.checkpoint_every_s,
+                    a.checkpoint_writer_nice.map_or_else(
+                        || "at the server's default nice increment".to_owned(),
+                        |n| format!("{n} nice steps below the server"),
+                    )
+                )
             } else {
                 "no checkpoints".into()
             },
@@ -1373,6 +1387,7 @@ impl Report<'_> {
                 "seconds": a.seconds, "warmup_s": a.warmup, "capacity": a.capacity,
                 "min_size_to_sample": a.min_size_to_sample, "learner": a.learner,
                 "checkpoint_every_s": a.checkpoint_every_s,
+                "checkpoint_writer_nice": a.checkpoint_writer_nice,
                 "algo": self.cfg.algo.name(), "threads": a.threads,
                 "bytes_per_transition": self.measured.info.bytes_per_transition,
                 "wire_bytes_per_batch": self.measured.wire_bytes_per_batch,

@@ -201,9 +201,11 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
         }
     }
     let copy = mirror.buffer();
-    copy.save(&path).map_err(|source| ServerError::Replay {
-        what: format!("saving {}", path.display()),
-        source,
+    write_niced(shared.config.checkpoint.writer_nice, || copy.save(&path)).map_err(|source| {
+        ServerError::Replay {
+            what: format!("saving {}", path.display()),
+            source,
+        }
     })?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     Ok(CheckpointRecord {
@@ -217,6 +219,40 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
         started,
         finished: Instant::now(),
         at: SystemTime::now(),
+    })
+}
+
+/// Runs `write` on a thread of its own, `nice` steps nicer than the server
+/// (`checkpoint.writer_nice`; nice(2) caps the result at 19), or here when `nice` is 0. A thread
+/// of its own, because an unprivileged thread cannot raise its priority back and the caller is
+/// one of tokio's pooled blocking threads. If the priority cannot be lowered the write still
+/// runs, at the server's priority (logged). A writer that panics panics the caller, which the
+/// checkpoint's task turns into [`ServerError::Task`].
+fn write_niced<T: Send>(nice: i32, write: impl FnOnce() -> T + Send) -> T {
+    debug_assert!((0..=19).contains(&nice), "validated by the config");
+    if nice == 0 {
+        return write();
+    }
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            // SAFETY: nice(2) takes and returns plain integers, and errno is this thread's. On
+            // Linux the nice value is per thread, so only this writer's priority drops. -1 is
+            // also a valid new nice value, hence errno is cleared first and read after.
+            let failed = unsafe {
+                *libc::__errno_location() = 0;
+                libc::nice(nice) == -1 && *libc::__errno_location() != 0
+            };
+            if failed {
+                warn!(
+                    nice,
+                    error = %std::io::Error::last_os_error(),
+                    "could not lower the checkpoint writer's priority; writing at the server's"
+                );
+            }
+            write()
+        })
+        .join()
+        .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
     })
 }
 
@@ -239,5 +275,32 @@ pub(crate) async fn periodic(shared: Arc<Shared>) {
         }
         // Failures are logged and counted by `checkpoint`; the next tick tries again.
         let _ = shared.checkpoint().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::write_niced;
+
+    /// The calling thread's nice value (on Linux, `PRIO_PROCESS` with 0 is this thread).
+    fn own_nice() -> i32 {
+        // SAFETY: getpriority takes and returns plain integers.
+        unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
+    }
+
+    #[test]
+    fn the_writer_runs_nicer_on_its_own_thread_and_the_caller_keeps_its_priority() {
+        let before = own_nice();
+        let here = std::thread::current().id();
+        let (inside, on) = write_niced(5, || (own_nice(), std::thread::current().id()));
+        assert_eq!(inside, (before + 5).min(19));
+        assert_ne!(on, here, "a thread of its own");
+        assert_eq!(own_nice(), before, "the caller's priority is untouched");
+        let (same, on) = write_niced(0, || (own_nice(), std::thread::current().id()));
+        assert_eq!(
+            (same, on),
+            (before, here),
+            "0: here, at the caller's priority"
+        );
     }
 }

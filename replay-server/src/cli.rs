@@ -45,6 +45,10 @@ pub struct Cli {
     /// Seconds between periodic checkpoints, 0 = off [config: checkpoint.every_s].
     #[arg(long, value_name = "S")]
     pub checkpoint_every_s: Option<f64>,
+    /// How much nicer (0-19) than the server the checkpoint writer thread runs, 0 = as the server
+    /// [config: checkpoint.writer_nice; default 10].
+    #[arg(long, value_name = "N")]
+    pub checkpoint_writer_nice: Option<i32>,
     /// Checkpoint on shutdown (default: yes when a checkpoint directory is set)
     /// [config: checkpoint.on_exit].
     #[arg(long, value_name = "BOOL")]
@@ -94,6 +98,9 @@ impl Cli {
         }
         if let Some(v) = self.checkpoint_every_s {
             c.checkpoint.every_s = v;
+        }
+        if let Some(v) = self.checkpoint_writer_nice {
+            c.checkpoint.writer_nice = v;
         }
         if let Some(v) = self.checkpoint_on_exit {
             c.checkpoint.on_exit = Some(v);

@@ -191,6 +191,14 @@ pub struct CheckpointConfig {
     /// inserted since the last checkpoint is answered with it at once. So no client can keep the
     /// disk writing back to back. 0 = no spacing (coalescing still applies).
     pub min_interval_s: f64,
+    /// How much nicer (0-19 steps, a nice(2) increment) than the server the thread runs that
+    /// writes a checkpoint's copy to disk, once the
+    /// copy is complete and the buffer's lock released: on a machine whose cores the inserts,
+    /// the samples and the learner already share, the 730 MB write of a full 2e6 buffer then
+    /// yields to them instead of competing as an equal. The copy under the lock keeps the
+    /// server's priority (a lowered priority there would lengthen every lock hold). 0 = the
+    /// server's own priority (the behaviour before the setting).
+    pub writer_nice: i32,
 }
 
 impl Default for CheckpointConfig {
@@ -201,6 +209,7 @@ impl Default for CheckpointConfig {
             on_exit: None,
             restore: true,
             min_interval_s: 2.0,
+            writer_nice: 10,
         }
     }
 }
@@ -447,6 +456,12 @@ impl ServerConfig {
             return Err(invalid(
                 "checkpoint.min_interval_s",
                 "must be a number of seconds from 0 to 1e9",
+            ));
+        }
+        if !(0..=19).contains(&c.writer_nice) {
+            return Err(invalid(
+                "checkpoint.writer_nice",
+                "must be a nice value from 0 (the server's priority) to 19",
             ));
         }
         if c.dir.is_none() {

@@ -48,7 +48,7 @@ fn unknown_keys_and_wrong_types_are_errors() {
 #[test]
 fn validation_names_the_key() {
     type Spoil = fn(&mut ServerConfig);
-    let cases: [(&str, Spoil); 13] = [
+    let cases: [(&str, Spoil); 15] = [
         ("obs_dim", |c| c.obs_dim = 0),
         ("capacity", |c| c.capacity = 0),
         ("default_prefetch", |c| c.default_prefetch = 100),
@@ -72,6 +72,8 @@ fn validation_names_the_key() {
         ("shm.max_actors", |c| c.shm.max_actors = 0),
         ("checkpoint.every_s", |c| c.checkpoint.every_s = 60.0),
         ("checkpoint.on_exit", |c| c.checkpoint.on_exit = Some(true)),
+        ("checkpoint.writer_nice", |c| c.checkpoint.writer_nice = 20),
+        ("checkpoint.writer_nice", |c| c.checkpoint.writer_nice = -1),
     ];
     for (field, spoil) in cases {
         let mut c = ServerConfig::default();
