@@ -51,6 +51,77 @@ async fn start_replay(
     (addr, stop, served)
 }
 
+/// The learner's config from its flags: `cfg`, `out`, no shared memory, checkpoints only at the
+/// end, the iceoryx2 name `run`, then `extra`; the replay address is set once it is bound.
+fn learner_config(
+    cfg: &str,
+    out: &std::path::Path,
+    run: &str,
+    extra: &[&str],
+) -> acrnav_learner_service::LearnerConfig {
+    let out = out.display().to_string();
+    let mut args = vec![
+        "learner",
+        "--config",
+        cfg,
+        "--replay",
+        "http://127.0.0.1:1", // replaced by the caller, once the replay-server is bound
+        "--out",
+        &out,
+        "--no-shm",
+        "--checkpoint-every-s",
+        "0",
+        "--run",
+        run,
+    ];
+    args.extend_from_slice(extra);
+    LearnerArgs::try_parse_from(args)
+        .expect("learner flags")
+        .to_config()
+        .expect("learner config")
+}
+
+/// The learner on port 0, sampling from the replay-server at `replay`; it stops when the token
+/// is cancelled (or by itself at its `--max-updates`).
+async fn start_learner(
+    learner: acrnav_learner_service::LearnerConfig,
+    replay: std::net::SocketAddr,
+) -> (
+    String,
+    CancellationToken,
+    Served<acrnav_learner_service::LearnerServiceError>,
+) {
+    let learner = acrnav_learner_service::LearnerConfig {
+        replay: format!("http://{replay}"),
+        ..learner
+    };
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr").to_string();
+    let stop = CancellationToken::new();
+    let served = tokio::spawn(acrnav_learner_service::run(
+        learner,
+        listener,
+        Ops::default(),
+        stop.clone().cancelled_owned(),
+    ));
+    (addr, stop, served)
+}
+
+/// Cancels `stop` and waits up to `limit` for `served` to return `Ok` (`what` names it).
+async fn stop_and_join<E: std::fmt::Debug>(
+    what: &str,
+    stop: &CancellationToken,
+    served: Served<E>,
+    limit: Duration,
+) {
+    stop.cancel();
+    tokio::time::timeout(limit, served)
+        .await
+        .unwrap_or_else(|_| panic!("{what} did not stop within {limit:?}"))
+        .expect("join")
+        .unwrap_or_else(|e| panic!("{what}'s run: {e:?}"));
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replay_learner_and_actor_train_in_one_process() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -59,41 +130,13 @@ async fn replay_learner_and_actor_train_in_one_process() {
     let out = d.join("run");
     let run = run_name("inproc");
 
-    let learner = LearnerArgs::try_parse_from([
-        "learner",
-        "--config",
-        &cfg,
-        "--replay",
-        "http://127.0.0.1:1", // replaced below, once the replay-server is bound
-        "--out",
-        &out.display().to_string(),
-        "--no-shm",
-        "--max-updates",
-        &UPDATES.to_string(),
-        "--checkpoint-every-s",
-        "0",
-        "--run",
-        &run,
-    ])
-    .expect("learner flags")
-    .to_config()
-    .expect("learner config");
+    let learner = learner_config(&cfg, &out, &run, &["--max-updates", &UPDATES.to_string()]);
     let obs_dim = learner.train.layout().obs_dim();
 
     let (replay_addr, replay_stop, replay) = start_replay(obs_dim).await;
 
-    let learner = acrnav_learner_service::LearnerConfig {
-        replay: format!("http://{replay_addr}"),
-        ..learner
-    };
-    let learner_listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
-    let learner_addr = learner_listener.local_addr().expect("addr");
-    let learner = tokio::spawn(acrnav_learner_service::run(
-        learner,
-        learner_listener,
-        Ops::default(),
-        std::future::pending(),
-    ));
+    // It ends by itself at UPDATES; its stop token is never cancelled.
+    let (learner_addr, _learner_stop, learner) = start_learner(learner, replay_addr).await;
 
     let actor = acrnav_actor_worker::WorkerArgs::try_parse_from([
         "actor-worker",
@@ -147,18 +190,14 @@ async fn replay_learner_and_actor_train_in_one_process() {
     assert!(get(&s, "transitions_acked_total") >= 300.0, "{s:?}");
     assert_eq!(s.labels.get("transport").map(String::as_str), Some("grpc"));
 
-    actor_stop.cancel();
-    tokio::time::timeout(Duration::from_secs(60), actor)
-        .await
-        .expect("the actor stops")
-        .expect("join")
-        .expect("the actor's run");
-    replay_stop.cancel();
-    tokio::time::timeout(Duration::from_secs(30), replay)
-        .await
-        .expect("the replay-server stops")
-        .expect("join")
-        .expect("the replay-server's run");
+    stop_and_join("the actor", &actor_stop, actor, Duration::from_secs(60)).await;
+    stop_and_join(
+        "the replay-server",
+        &replay_stop,
+        replay,
+        Duration::from_secs(30),
+    )
+    .await;
 }
 
 /// `Policy/Report` as `id`; the learner's answer, the active actors the pacing divides by.
@@ -186,38 +225,10 @@ async fn made_up_reporters_do_not_count_as_active_actors() {
     let d = dir.path();
     let cfg = write_config(d, 1).display().to_string();
     let out = d.join("run");
-    let learner = LearnerArgs::try_parse_from([
-        "learner",
-        "--config",
-        &cfg,
-        "--replay",
-        "http://127.0.0.1:1",
-        "--out",
-        &out.display().to_string(),
-        "--no-shm",
-        "--checkpoint-every-s",
-        "0",
-        "--run",
-        &run_name("inproc-active"),
-    ])
-    .expect("learner flags")
-    .to_config()
-    .expect("learner config");
+    let learner = learner_config(&cfg, &out, &run_name("inproc-active"), &[]);
     let obs_dim = learner.train.layout().obs_dim();
     let (replay_addr, replay_stop, replay) = start_replay(obs_dim).await;
-    let learner = acrnav_learner_service::LearnerConfig {
-        replay: format!("http://{replay_addr}"),
-        ..learner
-    };
-    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
-    let learner_addr = listener.local_addr().expect("addr").to_string();
-    let learner_stop = CancellationToken::new();
-    let served = tokio::spawn(acrnav_learner_service::run(
-        learner,
-        listener,
-        Ops::default(),
-        learner_stop.clone().cancelled_owned(),
-    ));
+    let (learner_addr, learner_stop, served) = start_learner(learner, replay_addr).await;
 
     let connector = Connector::insecure().max_wait(Duration::from_secs(20));
     let mut policy = connector.policy(&learner_addr).await.expect("learner");
@@ -273,16 +284,18 @@ async fn made_up_reporters_do_not_count_as_active_actors() {
         .expect("the learner's monitoring");
     assert_eq!(heard.actors.len(), 21, "{:?}", heard.actors);
 
-    learner_stop.cancel();
-    tokio::time::timeout(Duration::from_secs(60), served)
-        .await
-        .expect("the learner stops")
-        .expect("join")
-        .expect("the learner's run");
-    replay_stop.cancel();
-    tokio::time::timeout(Duration::from_secs(30), replay)
-        .await
-        .expect("the replay-server stops")
-        .expect("join")
-        .expect("the replay-server's run");
+    stop_and_join(
+        "the learner",
+        &learner_stop,
+        served,
+        Duration::from_secs(60),
+    )
+    .await;
+    stop_and_join(
+        "the replay-server",
+        &replay_stop,
+        replay,
+        Duration::from_secs(30),
+    )
+    .await;
 }
