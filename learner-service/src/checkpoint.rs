@@ -5,7 +5,7 @@ use acrnav_learner::Agent;
 use acrnav_learner::fsio;
 use tracing::warn;
 
-use crate::error::{LearnerServiceError, learner};
+use crate::error::LearnerServiceError;
 use crate::state::LearnerState;
 
 /// The file that completes a learner checkpoint set (written last).
@@ -29,10 +29,10 @@ pub(crate) fn load_checkpoint(
     if dir != ck.path() {
         warn!(dir = %dir.display(), "using the previous checkpoint (the newest was not complete)");
     }
-    let agent = Agent::load(&dir).map_err(learner(format!(
-        "loading the learner checkpoint {}",
-        dir.display()
-    )))?;
+    let agent = Agent::load(&dir).map_err(|source| LearnerServiceError::Learner {
+        what: format!("loading the learner checkpoint {}", dir.display()),
+        source,
+    })?;
     let path = dir.join(LEARNER_STATE);
     let text = std::fs::read_to_string(&path).map_err(|source| LearnerServiceError::Io {
         what: "reading",

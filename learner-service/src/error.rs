@@ -59,8 +59,11 @@ pub enum LearnerServiceError {
     },
 }
 
-/// `LearnerError` with what was being done: `result.map_err(learner("loading ..."))`.
-pub(crate) fn learner(what: impl Into<String>) -> impl FnOnce(LearnerError) -> LearnerServiceError {
-    let what = what.into();
-    move |source| LearnerServiceError::Learner { what, source }
+/// `LearnerError` with what was being done: `result.map_err(learner("loading ..."))`. The
+/// message is allocated only on the error path (the update thread maps every publish's result).
+pub(crate) fn learner(what: &'static str) -> impl FnOnce(LearnerError) -> LearnerServiceError {
+    move |source| LearnerServiceError::Learner {
+        what: what.to_owned(),
+        source,
+    }
 }

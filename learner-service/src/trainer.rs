@@ -240,10 +240,10 @@ impl TrainThread {
             },
             &mut fsio::no_failpoint,
         )
-        .map_err(learner(format!(
-            "writing the learner checkpoint {}",
-            ck.path().display()
-        )))?;
+        .map_err(|source| LearnerServiceError::Learner {
+            what: format!("writing the learner checkpoint {}", ck.path().display()),
+            source,
+        })?;
         self.agent
             .export_policy(&self.out.join("policy.safetensors"))
             .map_err(learner("exporting the policy"))?;
