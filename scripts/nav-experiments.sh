@@ -37,9 +37,15 @@ evaluate() { # run dir, label
   local dir="$1" label="$2"
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios "$VAL" --label "$label" --out "$dir/eval/val"
   evaluate_cross "$dir" "$label"
-  "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" --out "$dir/eval/test"
+  # The test rows go to files only (eval.md in each folder), not into the run's log, so that
+  # whoever watches a run's log while tuning does not see them.
   "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
-    --mover-clearance path --out "$dir/eval/test-path"
+    --out "$dir/eval/test" > "$dir/eval/test.log" 2>&1 \
+    || { echo "the test evaluation failed: $dir/eval/test.log" >&2; return 1; }
+  "$bin" eval --policy "$dir/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
+    --mover-clearance path --out "$dir/eval/test-path" > "$dir/eval/test-path.log" 2>&1 \
+    || { echo "the test evaluation failed: $dir/eval/test-path.log" >&2; return 1; }
+  echo "test worlds evaluated into $dir/eval/test and $dir/eval/test-path (not shown here)"
 }
 
 archive() { # run dir, archive dir
@@ -106,6 +112,11 @@ RUNS=(
   "nav/acr-td3-s4 configs/nav.toml acr-td3 4 ACR-TD3"
   "ablations/reverse-priced-s3 configs/ablations/nav-reverse-priced.toml acr-td3 3 ACR-TD3 reverse-priced"
   "ablations/reverse-priced-s4 configs/ablations/nav-reverse-priced.toml acr-td3 4 ACR-TD3 reverse-priced"
+  # Round 11 (Next 2): the stack of the changes not negative on the seven-world mean (priced
+  # reverse, mover-approach term, faster movers in training), 3 seeds; stated before its runs.
+  "ablations/stack-s0 configs/ablations/nav-stack.toml acr-td3 0 ACR-TD3 stack"
+  "ablations/stack-s1 configs/ablations/nav-stack.toml acr-td3 1 ACR-TD3 stack"
+  "ablations/stack-s2 configs/ablations/nav-stack.toml acr-td3 2 ACR-TD3 stack"
 )
 
 one() { # archive name, config, algo, seed, label...

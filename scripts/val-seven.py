@@ -5,7 +5,9 @@ Round 9 added val-cross (the test worlds' failure kind) to the six tuning worlds
 from round 10 on are made on the mean over all seven. For every label (one recipe, its runs the
 seeds) under results/runs/{nav,ablations}/ with eval/val and eval/val-cross: the seven-world mean
 per seed, its mean over seeds with a 95 % CI over seeds (Student t), the six-world mean beside it,
-and the difference to the recipe's ACR-TD3 (label `ACR-TD3`) paired by training seed.
+and the difference to the recipe's ACR-TD3 (label `ACR-TD3`) paired by training seed, per seed and
+as a mean over the shared seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the
+adoption rule of a change reads (its CI above zero).
 
     python3 scripts/val-seven.py [results/runs] > results/val-seven.md
 """
@@ -30,6 +32,14 @@ def mean_ci(xs):
     if len(xs) < 2:
         return f"{m:.1f} (1 seed)"
     return f"{m:.1f} ± {100 * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5:.1f}"
+
+
+def signed_ci(xs):
+    """`mean ± CI` in points with the mean's sign (paired differences)."""
+    m = 100 * statistics.mean(xs)
+    if len(xs) < 2:
+        return f"{m:+.1f} (1 seed)"
+    return f"{m:+.1f} ± {100 * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5:.1f}"
 
 
 def main():
@@ -57,8 +67,8 @@ def main():
         f"over seeds (Student t), and the difference to the recipe's {RECIPE} paired by training "
         "seed (points). Tuning only: the test worlds are not in it.\n"
     )
-    print("| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to ACR-TD3, by seed |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to ACR-TD3, by seed | paired difference, mean ± CI |")
+    print("|---|---|---|---|---|---|---|---|---|")
     order = [RECIPE] + sorted(l for l in runs if l != RECIPE)
     for label in order:
         by_seed = runs[label]
@@ -69,12 +79,14 @@ def main():
         def world(name):
             return statistics.mean(by_seed[s][2][name] for s in seeds)
 
-        paired = [f"s{s} {100 * (by_seed[s][0] - base[s][0]):+.1f}" for s in seeds if s in base]
+        diffs = [(s, by_seed[s][0] - base[s][0]) for s in seeds if s in base]
+        paired = [f"s{s} {100 * d:+.1f}" for s, d in diffs]
         paired_txt = ", ".join(paired) if label != RECIPE else "(the reference)"
+        paired_ci = signed_ci([d for _, d in diffs]) if label != RECIPE and diffs else "-"
         print(
             f"| {label} | {', '.join(str(s) for s in seeds)} | {mean_ci(seven)} "
             f"| {mean_ci(six)} | {100 * world('val-cross'):.1f} "
-            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} |"
+            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} | {paired_ci} |"
         )
     print("\nRuns: " + "; ".join(
         f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order

@@ -351,6 +351,13 @@ def check(label, path):
                 err(cobj, "no --metrics-listen")
             elif metrics not in cports:
                 err(cobj, f"--metrics-listen port {metrics} is not a declared containerPort")
+            elif str(metrics) == ann.get("prometheus.io/port"):
+                # The scraped endpoint speaks HTTPS when its server has TLS (and no
+                # --metrics-plaintext): the scheme annotation must say so, or scrapes fail.
+                want = "https" if flag(args, "tls-cert") and "--metrics-plaintext" not in args else "http"
+                got = ann.get("prometheus.io/scheme", "http")
+                if got != want:
+                    err(cobj, f"prometheus.io/scheme is {got!r} but the metrics on port {metrics} speak {want}")
             sc = c.get("securityContext", {})
             if sc.get("allowPrivilegeEscalation") is not False:
                 err(cobj, "securityContext.allowPrivilegeEscalation must be false")

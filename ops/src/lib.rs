@@ -13,7 +13,9 @@
 //!   windows, and connection with exponential backoff; every client is built by one
 //!   [`connect::Connector`].
 //! - **Metrics** ([`metrics`]): the component's `Monitor/GetStats` rendered in the Prometheus
-//!   text format on `GET /metrics` of a plain HTTP listener (`--metrics-listen`).
+//!   text format on `GET /metrics` of an HTTP/1.1 listener (`--metrics-listen`): HTTPS with the
+//!   servers' certificate when they serve TLS, plain HTTP otherwise or with
+//!   `--metrics-plaintext`.
 //! - **Health for probes**: kubelet's native gRPC probes cannot speak TLS, so `--health-listen`
 //!   serves `grpc.health.v1` alone, in plaintext, sharing the main server's serving status.
 //!
@@ -57,7 +59,7 @@ use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 use tonic_health::pb::health_server::{Health, HealthServer};
-use tracing::info;
+use tracing::{info, warn};
 
 pub use error::OpsError;
 
@@ -116,9 +118,14 @@ pub struct OpsArgs {
     /// TLS and token settings.
     #[command(flatten)]
     pub security: SecurityArgs,
-    /// Serve Prometheus metrics (plain HTTP, `GET /metrics`) on this address.
+    /// Serve Prometheus metrics (`GET /metrics`) on this address: over HTTPS with the servers'
+    /// certificate when `--tls-cert`/`--tls-key` are set, else plain HTTP.
     #[arg(long, value_name = "ADDR")]
     pub metrics_listen: Option<SocketAddr>,
+    /// Serve the metrics in plain HTTP even with `--tls-cert` (for a scraper that cannot speak
+    /// TLS); with `--protect-monitoring` the token then crosses the network in the clear.
+    #[arg(long)]
+    pub metrics_plaintext: bool,
     /// Serve `grpc.health.v1` alone, in plaintext and without a token, on this address (for
     /// kubelet's gRPC probes, which cannot speak TLS).
     #[arg(long, value_name = "ADDR")]
@@ -131,6 +138,8 @@ pub struct Ops {
     /// TLS and token.
     pub security: Security,
     metrics: Option<TcpListener>,
+    /// `--metrics-plaintext`: plain HTTP on the metrics listener even with server TLS.
+    metrics_plaintext: bool,
     health: Option<TcpListener>,
 }
 
@@ -144,11 +153,13 @@ impl Ops {
         Ok(Self {
             security,
             metrics,
+            metrics_plaintext: args.metrics_plaintext,
             health,
         })
     }
 
-    /// Ops with these settings and already bound listeners (tests bind port 0).
+    /// Ops with these settings and already bound listeners (tests bind port 0); the metrics
+    /// are served over TLS when `security` serves TLS.
     pub fn new(
         security: Security,
         metrics: Option<TcpListener>,
@@ -157,6 +168,7 @@ impl Ops {
         Self {
             security,
             metrics,
+            metrics_plaintext: false,
             health,
         }
     }
@@ -171,31 +183,42 @@ impl Ops {
         self.health.as_ref().and_then(|l| l.local_addr().ok())
     }
 
-    /// Starts the metrics endpoint (rendering `monitor`'s stats) and the plaintext health
-    /// server (sharing `health`'s statuses) on their listeners, if bound, until `stop`.
+    /// Starts the metrics endpoint (rendering `monitor`'s stats; HTTPS when the servers have
+    /// TLS, unless `--metrics-plaintext`) and the plaintext health server (sharing `health`'s
+    /// statuses) on their listeners, if bound, until `stop`. Fails only on a certificate or key
+    /// that rustls refuses.
     pub fn spawn_side_servers<M, H>(
         &mut self,
         monitor: M,
         health: HealthServer<H>,
         stop: &CancellationToken,
-    ) -> Vec<JoinHandle<()>>
+    ) -> Result<Vec<JoinHandle<()>>, OpsError>
     where
         M: Monitor,
         H: Health,
     {
         let mut tasks = Vec::new();
         if let Some(listener) = self.metrics.take() {
+            let tls = if self.metrics_plaintext {
+                None
+            } else {
+                self.security.http_tls()?
+            };
+            let credential = self.security.metrics_credential();
             if let Ok(addr) = listener.local_addr() {
-                info!(%addr, "serving Prometheus metrics on /metrics");
+                info!(%addr, tls = tls.is_some(), "serving Prometheus metrics on /metrics");
+                if tls.is_none() && credential.is_some() && !addr.ip().is_loopback() {
+                    warn!(%addr, "the metrics are served in plain HTTP on a non-loopback address: the token scrapers send crosses the network in the clear (serve TLS with --tls-cert, without --metrics-plaintext)");
+                }
             }
-            let rejected = self.security.rejected_counter();
             tasks.push(tokio::spawn(metrics::serve(
                 listener,
                 monitor,
                 metrics::Access {
-                    credential: self.security.metrics_credential(),
-                    rejected,
+                    credential,
+                    rejected: self.security.rejected_counter(),
                 },
+                tls,
                 stop.clone(),
             )));
         }
@@ -210,11 +233,11 @@ impl Ops {
                     .serve_with_incoming_shutdown(incoming(listener), stop.cancelled_owned())
                     .await;
                 if let Err(e) = served {
-                    tracing::warn!(error = %e, "health server failed");
+                    warn!(error = %e, "health server failed");
                 }
             }));
         }
-        tasks
+        Ok(tasks)
     }
 }
 

@@ -1,5 +1,7 @@
 //! Prometheus metrics: a component's `Monitor/GetStats` in the text exposition format
-//! (version 0.0.4), served on `GET /metrics` of a plain HTTP/1.1 listener.
+//! (version 0.0.4), served on `GET /metrics` of an HTTP/1.1 listener: over TLS with the
+//! servers' certificate when the process serves TLS ([`crate::Ops::spawn_side_servers`]), plain
+//! otherwise.
 //!
 //! Mapping, with prefix `acrnav_`: every counter (its name ends in `_total`) becomes a
 //! `counter`, every gauge a `gauge`, each with labels `component` and `instance`;
@@ -21,6 +23,7 @@ use http_body_util::Full;
 use hyper::server::conn::http1;
 use hyper_util::rt::TokioIo;
 use tokio::net::TcpListener;
+use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 use tracing::debug;
 
@@ -161,12 +164,18 @@ pub struct Access {
     pub rejected: Arc<AtomicU64>,
 }
 
-/// Serves `GET /metrics` (anything else: 404) on `listener` until `stop`; with a credential,
-/// a request without it gets 401 (Prometheus sends it with `authorization: credentials_file`).
+/// How long a client may take over the TLS handshake before its connection is dropped (a
+/// connection that never completes one must not hold a task for ever).
+const TLS_HANDSHAKE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Serves `GET /metrics` (anything else: 404) on `listener` until `stop`, over TLS when `tls`
+/// is given; with a credential, a request without it gets 401 (Prometheus sends it with
+/// `authorization: credentials_file`).
 pub async fn serve<M: Monitor>(
     listener: TcpListener,
     monitor: M,
     access: Access,
+    tls: Option<TlsAcceptor>,
     stop: CancellationToken,
 ) {
     let monitor = Arc::new(monitor);
@@ -186,19 +195,47 @@ pub async fn serve<M: Monitor>(
         let monitor = Arc::clone(&monitor);
         let access = Arc::clone(&access);
         let stop = stop.clone();
+        let tls = tls.clone();
         tokio::spawn(async move {
-            let service = hyper::service::service_fn(move |req| {
-                let monitor = Arc::clone(&monitor);
-                let access = Arc::clone(&access);
-                async move { Ok::<_, Infallible>(respond(&*monitor, &req, &access).await) }
-            });
-            let conn = http1::Builder::new().serve_connection(TokioIo::new(stream), service);
+            let served = async {
+                match tls {
+                    None => serve_connection(stream, monitor, access).await,
+                    Some(tls) => {
+                        let stream =
+                            tokio::time::timeout(TLS_HANDSHAKE_TIMEOUT, tls.accept(stream))
+                                .await
+                                .map_err(|_| "the TLS handshake timed out".to_string())?
+                                .map_err(|e| format!("TLS handshake: {e}"))?;
+                        serve_connection(stream, monitor, access).await
+                    }
+                }
+            };
             tokio::select! {
-                r = conn => if let Err(e) = r { debug!(%peer, error = %e, "metrics connection"); },
+                r = served => if let Err(e) = r { debug!(%peer, error = %e, "metrics connection"); },
                 () = stop.cancelled() => {}
             }
         });
     }
+}
+
+/// One HTTP/1.1 connection of the metrics endpoint, plain or TLS.
+async fn serve_connection<M: Monitor, S>(
+    stream: S,
+    monitor: Arc<M>,
+    access: Arc<Access>,
+) -> Result<(), String>
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
+    let service = hyper::service::service_fn(move |req| {
+        let monitor = Arc::clone(&monitor);
+        let access = Arc::clone(&access);
+        async move { Ok::<_, Infallible>(respond(&*monitor, &req, &access).await) }
+    });
+    http1::Builder::new()
+        .serve_connection(TokioIo::new(stream), service)
+        .await
+        .map_err(|e| e.to_string())
 }
 
 async fn respond<M: Monitor, B>(

@@ -154,6 +154,18 @@ impl Token {
     }
 }
 
+/// The rustls crypto provider of the HTTPS endpoint: the process default if one is installed,
+/// else *ring*'s, which is what tonic picks for the gRPC ports in the same case (the workspace
+/// builds rustls with *ring* only, no aws-lc-rs). rustls 0.23.48 deprecated *ring*'s provider
+/// for lacking post-quantum key exchange; it is the one this build has.
+pub fn tls_provider() -> Arc<tokio_rustls::rustls::crypto::CryptoProvider> {
+    use tokio_rustls::rustls::crypto::CryptoProvider;
+    CryptoProvider::get_default().cloned().unwrap_or_else(|| {
+        #[allow(deprecated)]
+        Arc::new(tokio_rustls::rustls::crypto::ring::default_provider())
+    })
+}
+
 /// Resolved TLS and token settings, shared by a process' servers and clients.
 #[derive(Debug, Clone, Default)]
 pub struct Security {
@@ -320,6 +332,40 @@ impl Security {
         self.token
             .as_ref()
             .and_then(|t| http::HeaderValue::from_bytes(t.header.as_bytes()).ok())
+    }
+
+    /// The TLS acceptor of the HTTP side listener (`GET /metrics`): the servers' certificate
+    /// and key (`--tls-cert`/`--tls-key`), HTTP/1.1 by ALPN; `None` without them. No client
+    /// certificate is asked for even with `--tls-client-ca`: Prometheus' usual scrape jobs do
+    /// not present one, and the metrics are read-only, gated by the token with
+    /// `--protect-monitoring` (and in the cluster by the NetworkPolicy).
+    pub(crate) fn http_tls(&self) -> Result<Option<tokio_rustls::TlsAcceptor>, OpsError> {
+        use tokio_rustls::rustls;
+        use tokio_rustls::rustls::pki_types::pem::PemObject;
+        use tokio_rustls::rustls::pki_types::{CertificateDer, PrivateKeyDer};
+        let Some((cert, key)) = &self.server_tls else {
+            return Ok(None);
+        };
+        let tls_error = |what: &str, reason: String| OpsError::Tls {
+            what: format!("the metrics endpoint's TLS configuration: {what}"),
+            reason,
+        };
+        let chain = CertificateDer::pem_slice_iter(cert)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| tls_error("--tls-cert", e.to_string()))?;
+        if chain.is_empty() {
+            return Err(tls_error("--tls-cert", "no PEM certificate in it".into()));
+        }
+        let key = PrivateKeyDer::from_pem_slice(key)
+            .map_err(|e| tls_error("--tls-key", e.to_string()))?;
+        let mut config = rustls::ServerConfig::builder_with_provider(tls_provider())
+            .with_safe_default_protocol_versions()
+            .map_err(|e| tls_error("protocol versions", e.to_string()))?
+            .with_no_client_auth()
+            .with_single_cert(chain, key)
+            .map_err(|e| tls_error("--tls-cert with --tls-key", e.to_string()))?;
+        config.alpn_protocols = vec![b"http/1.1".to_vec()];
+        Ok(Some(tokio_rustls::TlsAcceptor::from(Arc::new(config))))
     }
 
     pub(crate) fn rejected_counter(&self) -> Arc<AtomicU64> {

@@ -83,7 +83,7 @@ impl Serving {
                 .await;
         }
         let reflection = crate::reflection(&services)?;
-        let side = ops.spawn_side_servers(monitor.clone(), health_service.clone(), stop);
+        let side = ops.spawn_side_servers(monitor.clone(), health_service.clone(), stop)?;
         let router = ops
             .security
             .server(addr)?

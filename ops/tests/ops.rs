@@ -53,6 +53,46 @@ async fn get_stats(addr: &str, client: &Security) -> Result<Stats, Status> {
         .map(Response::into_inner)
 }
 
+/// `GET /metrics` over TLS, trusting `ca_pem` for `localhost`, with the extra header lines
+/// `auth`: the raw response, or why the connection failed.
+async fn https_get(addr: std::net::SocketAddr, ca_pem: &str, auth: &str) -> Result<String, String> {
+    use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+    use tokio_rustls::rustls;
+    use tokio_rustls::rustls::pki_types::pem::PemObject as _;
+    use tokio_rustls::rustls::pki_types::{CertificateDer, ServerName};
+    let mut roots = rustls::RootCertStore::empty();
+    for cert in CertificateDer::pem_slice_iter(ca_pem.as_bytes()) {
+        roots.add(cert.unwrap()).unwrap();
+    }
+    let config = rustls::ClientConfig::builder_with_provider(acrnav_ops::security::tls_provider())
+        .with_safe_default_protocol_versions()
+        .unwrap()
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    let connector = tokio_rustls::TlsConnector::from(std::sync::Arc::new(config));
+    let exchange = async {
+        let tcp = tokio::net::TcpStream::connect(addr)
+            .await
+            .map_err(|e| e.to_string())?;
+        let name = ServerName::try_from("localhost").unwrap();
+        let mut tls = connector
+            .connect(name, tcp)
+            .await
+            .map_err(|e| e.to_string())?;
+        let req =
+            format!("GET /metrics HTTP/1.1\r\nHost: localhost\r\n{auth}Connection: close\r\n\r\n");
+        tls.write_all(req.as_bytes())
+            .await
+            .map_err(|e| e.to_string())?;
+        let mut out = Vec::new();
+        tls.read_to_end(&mut out).await.map_err(|e| e.to_string())?;
+        Ok(String::from_utf8_lossy(&out).into_owned())
+    };
+    tokio::time::timeout(Duration::from_secs(10), exchange)
+        .await
+        .map_err(|_| "timed out".to_string())?
+}
+
 #[tokio::test]
 async fn tls_token_health_and_metrics() {
     let certs = acrnav_ops::certs::generate(&["localhost".into()]).expect("certs");
@@ -67,7 +107,9 @@ async fn tls_token_health_and_metrics() {
     health
         .set_service_status("", tonic_health::ServingStatus::Serving)
         .await;
-    let side = ops.spawn_side_servers(Fixed, health_service.clone(), &stop);
+    let side = ops
+        .spawn_side_servers(Fixed, health_service.clone(), &stop)
+        .expect("side servers");
     let server = tokio::spawn(
         server_sec
             .server(addr)
@@ -106,6 +148,7 @@ async fn tls_token_health_and_metrics() {
 
     // A client that trusts another CA does not get through, and does not hang.
     let other = acrnav_ops::certs::generate(&["localhost".into()]).unwrap();
+    let other_ca = other.ca_pem.clone();
     let stranger = Security::insecure()
         .with_client_tls(other.ca_pem.into_bytes(), None)
         .with_token("token-one-0123456789")
@@ -114,25 +157,18 @@ async fn tls_token_health_and_metrics() {
     // Plaintext to the TLS port fails too.
     assert!(get_stats(&target, &Security::insecure()).await.is_err());
 
-    // Prometheus: protected like the rest of monitoring (401 without the token), then the
-    // monitor's counters and the refusals.
-    let scrape = |auth: &'static str| {
-        tokio::task::spawn_blocking(move || {
-            use std::io::{Read as _, Write as _};
-            let mut c = std::net::TcpStream::connect(metrics_addr).unwrap();
-            let req =
-                format!("GET /metrics HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n");
-            c.write_all(req.as_bytes()).unwrap();
-            let mut out = String::new();
-            c.read_to_string(&mut out).unwrap();
-            out
-        })
-    };
-    let refused = scrape("").await.unwrap();
+    // Prometheus: over TLS with the server's certificate (the process serves TLS), protected
+    // like the rest of monitoring (401 without the token), then the monitor's counters and the
+    // refusals.
+    let refused = https_get(metrics_addr, &certs.ca_pem, "").await.unwrap();
     assert!(refused.starts_with("HTTP/1.1 401"), "{refused}");
-    let body = scrape("Authorization: Bearer token-one-0123456789\r\n")
-        .await
-        .unwrap();
+    let body = https_get(
+        metrics_addr,
+        &certs.ca_pem,
+        "Authorization: Bearer token-one-0123456789\r\n",
+    )
+    .await
+    .unwrap();
     assert!(body.starts_with("HTTP/1.1 200"), "{body}");
     assert!(body.contains("text/plain; version=0.0.4"), "{body}");
     assert!(
@@ -143,6 +179,24 @@ async fn tls_token_health_and_metrics() {
         body.contains("acrnav_auth_rejected_total{component=\"test\",instance=\"t0\"} 3"),
         "{body}"
     );
+    // A scraper that trusts another CA fails the handshake; plain HTTP gets no metrics.
+    let e = https_get(metrics_addr, &other_ca, "")
+        .await
+        .expect_err("another CA");
+    assert!(e.contains("certificate"), "{e}");
+    let plain = tokio::task::spawn_blocking(move || {
+        use std::io::{Read as _, Write as _};
+        let mut c = std::net::TcpStream::connect(metrics_addr).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let req = "GET /metrics HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer token-one-0123456789\r\nConnection: close\r\n\r\n";
+        c.write_all(req.as_bytes()).unwrap();
+        let mut out = Vec::new();
+        let _ = c.read_to_end(&mut out);
+        String::from_utf8_lossy(&out).into_owned()
+    })
+    .await
+    .unwrap();
+    assert!(!plain.contains("acrnav_things_total"), "{plain}");
     stop.cancel();
     server.await.unwrap().unwrap();
     for t in side {

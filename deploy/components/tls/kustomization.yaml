@@ -39,6 +39,9 @@ patches:
       - op: add
         path: /spec/template/spec/volumes/-
         value: {name: tls, secret: {secretName: acrnav-tls-replay, defaultMode: 0440}}
+      - op: add
+        path: /spec/template/metadata/annotations/prometheus.io~1scheme
+        value: https
   - target:
       kind: StatefulSet
       name: acrnav-learner
@@ -64,6 +67,9 @@ patches:
       - op: add
         path: /spec/template/spec/volumes/-
         value: {name: tls, secret: {secretName: acrnav-tls-learner, defaultMode: 0440}}
+      - op: add
+        path: /spec/template/metadata/annotations/prometheus.io~1scheme
+        value: https
   - target:
       kind: Deployment
       name: acrnav-actor
@@ -95,3 +101,6 @@ patches:
       - op: add
         path: /spec/template/spec/volumes/-
         value: {name: tls, secret: {secretName: acrnav-tls-actor, defaultMode: 0440}}
+      - op: add
+        path: /spec/template/metadata/annotations/prometheus.io~1scheme
+        value: https

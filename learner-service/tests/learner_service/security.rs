@@ -116,6 +116,10 @@ fn without_the_token_nothing_changes_and_with_it_everything_works() {
         "--health-listen",
         &format!("127.0.0.1:{hport}"),
     );
+    // The metrics beside TLS in plain HTTP, as asked for (their HTTPS default is tested in
+    // acrnav-ops' tests).
+    let mut args = args;
+    args.push("--metrics-plaintext".into());
     let mut replay = Proc::spawn("replay-server", &args, d, "replay");
     let addr = wait_addr(&d.join("replay.addr"), &mut replay);
     let tls = Security::insecure().with_client_tls(f.ca, None);
@@ -186,7 +190,7 @@ fn without_the_token_nothing_changes_and_with_it_everything_works() {
         assert!(d.join("replay/replay.bin").exists());
         let s = secure_stats(&addr, &tls).await.expect("stats");
         assert_eq!(get(&s, "inserted_total"), 8.0);
-        // Prometheus, beside TLS, in plain HTTP.
+        // Prometheus, beside TLS, in plain HTTP (--metrics-plaintext).
         let m = http_get(mport, "/metrics");
         assert!(m.starts_with("HTTP/1.1 200"), "{m}");
         assert!(

@@ -129,3 +129,36 @@ fn transport_names_agree_between_flags_and_config() {
     let err = "tcp".parse::<Transport>().expect_err("tcp is no transport");
     assert!(err.contains("shm, grpc or auto"), "{err}");
 }
+
+/// Every training config committed under `configs/` (the recipe, the paper protocol, each
+/// ablation) parses and validates, and names training and evaluation scenarios that load: a
+/// typo in an ablation shows here, not an hour into a session's runs.
+#[test]
+fn every_committed_training_config_loads_with_its_scenario() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut paths = vec![
+        root.join("configs/nav.toml"),
+        root.join("configs/repro.toml"),
+    ];
+    let ablations = std::fs::read_dir(root.join("configs/ablations")).expect("configs/ablations");
+    paths.extend(
+        ablations
+            .map(|e| e.expect("entry").path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml")),
+    );
+    assert!(paths.len() > 3, "no ablation configs found");
+    for path in paths {
+        let cfg = TrainConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        // Scenario paths are relative to the repository root, where the scripts run.
+        for name in std::iter::once(&cfg.scenario).chain(&cfg.train.eval_scenarios) {
+            let file = root.join(name);
+            let arg = if file.exists() {
+                file.display().to_string()
+            } else {
+                name.clone()
+            };
+            acrnav_sim::scenario::Scenario::load(&arg)
+                .unwrap_or_else(|e| panic!("{}: scenario {name}: {e}", path.display()));
+        }
+    }
+}
