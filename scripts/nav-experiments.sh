@@ -117,6 +117,11 @@ RUNS=(
   "ablations/stack-s0 configs/ablations/nav-stack.toml acr-td3 0 ACR-TD3 stack"
   "ablations/stack-s1 configs/ablations/nav-stack.toml acr-td3 1 ACR-TD3 stack"
   "ablations/stack-s2 configs/ablations/nav-stack.toml acr-td3 2 ACR-TD3 stack"
+  # Round 12 (Next 1): the recipe at twice the budget, 1.2M environment steps, 3 seeds; stated
+  # before its runs.
+  "ablations/budget-1200k-s0 configs/ablations/nav-budget-1200k.toml acr-td3 0 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s1 configs/ablations/nav-budget-1200k.toml acr-td3 1 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s2 configs/ablations/nav-budget-1200k.toml acr-td3 2 ACR-TD3 budget-1200k"
 )
 
 one() { # archive name, config, algo, seed, label...
