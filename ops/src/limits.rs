@@ -6,6 +6,8 @@
 //!   over either limit is closed on accept and counted ([`ConnectionTable::refused`]); its
 //!   client sees a reset and reconnects with backoff ([`crate::client`]), so an honest client
 //!   from another address is still served while one address floods.
+//! - The Prometheus endpoint ([`crate::metrics::serve`]) takes the same slots from a table of
+//!   its own with the smaller [`METRICS_CONNECTIONS`].
 //! - Streams: every server built by [`crate::Security::server`] allows at most
 //!   [`MAX_CONCURRENT_STREAMS`] concurrent HTTP/2 streams per connection (more wait on the
 //!   client side instead of holding server memory).
@@ -37,6 +39,12 @@ pub const MAX_CONNECTIONS: usize = 512;
 /// Open connections from one peer address at most (an actor holds 2-3; a host running
 /// `acrnav run` with 16 actors about 50).
 pub const MAX_CONNECTIONS_PER_IP: usize = 128;
+/// Open connections the Prometheus endpoint (`--metrics-listen`) holds at most, and from one
+/// peer address (a scraper keeps one per target; `curl` by hand opens one at a time).
+pub const METRICS_CONNECTIONS: ConnectionLimits = ConnectionLimits {
+    total: 64,
+    per_ip: 16,
+};
 /// Concurrent HTTP/2 streams per connection at most (an actor uses 3: insert, watch, report).
 pub const MAX_CONCURRENT_STREAMS: u32 = 64;
 

@@ -27,6 +27,8 @@ use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 use tracing::debug;
 
+use crate::limits::{ConnectionTable, METRICS_CONNECTIONS};
+
 /// The `Content-Type` of [`render`]'s output.
 pub const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
 
@@ -169,7 +171,7 @@ pub struct Access {
 const TLS_HANDSHAKE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// Serves `GET /metrics` (anything else: 404) on `listener` until `stop`, over TLS when `tls`
-/// is given; with a credential, a request without it gets 401 (Prometheus sends it with
+/// is given, to at most [`METRICS_CONNECTIONS`] open connections; with a credential, a request without it gets 401 (Prometheus sends it with
 /// `authorization: credentials_file`).
 pub async fn serve<M: Monitor>(
     listener: TcpListener,
@@ -180,6 +182,7 @@ pub async fn serve<M: Monitor>(
 ) {
     let monitor = Arc::new(monitor);
     let access = Arc::new(access);
+    let table = ConnectionTable::new(METRICS_CONNECTIONS);
     loop {
         let (stream, peer) = tokio::select! {
             r = listener.accept() => match r {
@@ -192,11 +195,18 @@ pub async fn serve<M: Monitor>(
             },
             () = stop.cancelled() => return,
         };
+        // Over the limits the connection is closed at once (the slot, held by the connection's
+        // task, is given back when it ends).
+        let Some(slot) = table.admit(peer.ip()) else {
+            debug!(%peer, "metrics connection refused: over the connection limits");
+            continue;
+        };
         let monitor = Arc::clone(&monitor);
         let access = Arc::clone(&access);
         let stop = stop.clone();
         let tls = tls.clone();
         tokio::spawn(async move {
+            let _slot = slot;
             let served = async {
                 match tls {
                     None => serve_connection(stream, monitor, access).await,

@@ -347,3 +347,68 @@ async fn a_flooding_address_is_capped_and_others_are_served() {
     stop.cancel();
     server.await.unwrap().unwrap();
 }
+
+/// The Prometheus endpoint takes connection slots like the gRPC ports, from a smaller table:
+/// idle connections from one address beyond `METRICS_CONNECTIONS.per_ip` are closed at once,
+/// the admitted ones stay open, and a slot given back serves a scrape again.
+#[tokio::test]
+async fn the_metrics_port_caps_idle_connections_per_address() {
+    use std::io::{Read as _, Write as _};
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let mut ops = Ops::new(Security::insecure(), Some(listener), None);
+    let stop = CancellationToken::new();
+    let (_health, health_service) = tonic_health::server::health_reporter();
+    let side = ops
+        .spawn_side_servers(Fixed, health_service, &stop)
+        .expect("side servers");
+    let per_ip = acrnav_ops::limits::METRICS_CONNECTIONS.per_ip;
+    let (kept, scrape) = tokio::task::spawn_blocking(move || {
+        let mut idle: Vec<std::net::TcpStream> = (0..per_ip)
+            .map(|_| std::net::TcpStream::connect(addr).unwrap())
+            .collect();
+        // The server admits in accept order; give it time to take every idle slot.
+        std::thread::sleep(Duration::from_millis(300));
+        let mut over = std::net::TcpStream::connect(addr).unwrap();
+        over.set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let mut buf = [0u8; 16];
+        match over.read(&mut buf) {
+            Ok(0) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => {}
+            other => panic!("a connection over the per-address cap must be closed: {other:?}"),
+        }
+        // The admitted ones are still open: a read waits instead of seeing the end.
+        idle[0]
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let e = idle[0]
+            .read(&mut buf)
+            .expect_err("an admitted connection stays open");
+        assert!(
+            matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ),
+            "{e:?}"
+        );
+        // A slot given back is taken by the next scrape.
+        drop(idle.pop());
+        std::thread::sleep(Duration::from_millis(300));
+        let mut c = std::net::TcpStream::connect(addr).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        c.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            .unwrap();
+        let mut out = String::new();
+        c.read_to_string(&mut out).unwrap();
+        (idle.len(), out)
+    })
+    .await
+    .unwrap();
+    assert_eq!(kept, per_ip - 1);
+    assert!(scrape.starts_with("HTTP/1.1 200"), "{scrape}");
+    stop.cancel();
+    for t in side {
+        t.await.unwrap();
+    }
+}
