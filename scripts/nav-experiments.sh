@@ -122,6 +122,11 @@ RUNS=(
   "ablations/budget-1200k-s0 configs/ablations/nav-budget-1200k.toml acr-td3 0 ACR-TD3 budget-1200k"
   "ablations/budget-1200k-s1 configs/ablations/nav-budget-1200k.toml acr-td3 1 ACR-TD3 budget-1200k"
   "ablations/budget-1200k-s2 configs/ablations/nav-budget-1200k.toml acr-td3 2 ACR-TD3 budget-1200k"
+  # Round 12 (Next 2): the discount, agent.gamma 0.99 instead of 0.97, 3 seeds at 600k; stated
+  # before its runs.
+  "ablations/gamma99-s0 configs/ablations/nav-gamma99.toml acr-td3 0 ACR-TD3 gamma-0.99"
+  "ablations/gamma99-s1 configs/ablations/nav-gamma99.toml acr-td3 1 ACR-TD3 gamma-0.99"
+  "ablations/gamma99-s2 configs/ablations/nav-gamma99.toml acr-td3 2 ACR-TD3 gamma-0.99"
 )
 
 one() { # archive name, config, algo, seed, label...
@@ -212,7 +217,7 @@ case "${1:-}" in
       --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
       $r/nav/*/eval/val $r/paper/*/eval/val
     "$bin" report --kind ablations --out results \
-      --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); TD3 = all three ACR terms off. See results/navigation.md." \
+      --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/ablations/nav-budget-1200k.toml (1.2M environment steps, the one label not at 600k); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); TD3 = all three ACR terms off. See results/navigation.md." \
       $r/nav/*acr-td3*/eval/val $r/nav/td3-*/eval/val $r/ablations/*/eval/val
     "$bin" report --kind validation --out results/val-cross \
       --note "val-cross (scenarios/validation/val-cross.toml, round 9): the test worlds' failure kind in its own layout, goals by the test worlds' rule; tuning only. Every archived recipe, each label its seeds." \
