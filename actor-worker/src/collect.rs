@@ -7,6 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use acrnav_learner::PolicyNet;
+use acrnav_learner::rollout::NStep;
 use acrnav_learner::train::Transport;
 use acrnav_proto::shm::{BatchInfo, ShmLimits, ShmPolicySubscriber, ShmTransitionPublisher};
 use acrnav_proto::v1::{EpisodeSummary, Outcome as PbOutcome, TransitionBatch};
@@ -54,6 +55,7 @@ pub(crate) struct LoopArgs {
     pub(crate) envs: usize,
     pub(crate) seed: u64,
     pub(crate) noise: f32,
+    pub(crate) returns: NStep,
     pub(crate) batch_transitions: usize,
     pub(crate) obs_dim: usize,
     pub(crate) pace: Pace,
@@ -77,6 +79,7 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
         a.envs,
         a.seed,
         a.noise,
+        a.returns,
     )
     .map_err(learner("creating the environments"))?;
     if collector.obs_dim() != a.obs_dim {
@@ -87,7 +90,7 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
         )));
     }
     // Room for one vector step beyond the batch size.
-    let max_batch = a.batch_transitions + a.envs;
+    let max_batch = a.batch_transitions + collector.max_transitions_per_step();
     let (mut sink, shm_policy) = match a.transport {
         Transport::Grpc => (Sink::Grpc(a.batch_tx.clone().expect("gRPC sender")), None),
         _ => {
@@ -214,15 +217,7 @@ fn send(
                 info.episodes_spinning += u32::from(e.spinning);
                 info.episode_return_sum += f64::from(e.episode_return);
             }
-            let t = acrnav_replay::TransitionsRef {
-                obs: &b.obs,
-                actions: &b.actions,
-                rewards: &b.rewards,
-                next_obs: &b.next_obs,
-                terminated: &b.terminated,
-                truncated: &b.truncated,
-            };
-            match p.publish_transitions(&t, &info) {
+            match p.publish_transitions(&b.transitions.view(), &info) {
                 Ok(_) => {
                     a.stats.acked.fetch_add(count, Ordering::Relaxed);
                 }
@@ -237,12 +232,12 @@ fn send(
                 obs_dim: a.obs_dim as u32,
                 act_dim: ACT_DIM as u32,
                 count: count as u32,
-                obs: std::mem::take(&mut b.obs),
-                actions: std::mem::take(&mut b.actions),
-                rewards: std::mem::take(&mut b.rewards),
-                next_obs: std::mem::take(&mut b.next_obs),
-                terminated: std::mem::take(&mut b.terminated),
-                truncated: std::mem::take(&mut b.truncated),
+                obs: std::mem::take(&mut b.transitions.obs),
+                actions: std::mem::take(&mut b.transitions.actions),
+                rewards: std::mem::take(&mut b.transitions.rewards),
+                next_obs: std::mem::take(&mut b.transitions.next_obs),
+                terminated: std::mem::take(&mut b.transitions.terminated),
+                truncated: std::mem::take(&mut b.transitions.truncated),
                 actor_id: a.actor_id.clone(),
                 policy_version: version,
                 seq: *seq,

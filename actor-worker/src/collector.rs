@@ -6,28 +6,20 @@
 use std::sync::Arc;
 
 pub use acrnav_learner::rollout::EpisodeEnd;
-use acrnav_learner::rollout::{Acting, Rollout};
+use acrnav_learner::rollout::{Acting, NStep, Rollout};
 use acrnav_learner::{LearnerError, PolicyNet};
+use acrnav_replay::TransitionColumns;
 use acrnav_sim::{EnvConfig, Scenario};
 
 /// Action dimension (v, omega), defined by the simulator.
 pub use acrnav_sim::ACT_DIM;
 
-/// Transitions collected since the last send, as columns.
+/// Transitions collected since the last send, as columns, and the episodes they ended.
 #[derive(Debug, Default, Clone)]
 pub struct PendingBatch {
-    /// `count * obs_dim`.
-    pub obs: Vec<f32>,
-    /// `count * 2`, tanh units.
-    pub actions: Vec<f32>,
-    /// `count`.
-    pub rewards: Vec<f32>,
-    /// `count * obs_dim`: the true last observation where an episode ended.
-    pub next_obs: Vec<f32>,
-    /// `count`.
-    pub terminated: Vec<bool>,
-    /// `count`.
-    pub truncated: Vec<bool>,
+    /// The transitions (actions in tanh units; next observations are the true last ones where
+    /// an episode ended).
+    pub transitions: TransitionColumns,
     /// Episodes that ended in these transitions.
     pub episodes: Vec<EpisodeEnd>,
 }
@@ -35,22 +27,17 @@ pub struct PendingBatch {
 impl PendingBatch {
     /// Transitions held.
     pub fn len(&self) -> usize {
-        self.rewards.len()
+        self.transitions.len()
     }
 
     /// No transitions held.
     pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
+        self.transitions.is_empty()
     }
 
     /// Empties it, keeping the allocations.
     pub fn clear(&mut self) {
-        self.obs.clear();
-        self.actions.clear();
-        self.rewards.clear();
-        self.next_obs.clear();
-        self.terminated.clear();
-        self.truncated.clear();
+        self.transitions.clear();
         self.episodes.clear();
     }
 }
@@ -66,13 +53,15 @@ pub struct Collector {
 
 impl Collector {
     /// `envs` environments of `scenario`, seeded from `seed`; `noise_std` is the exploration
-    /// noise in tanh units.
+    /// noise in tanh units, `returns` the training config's n-step setting
+    /// (`AgentConfig::returns`).
     pub fn new(
         scenario: Arc<Scenario>,
         config: Arc<EnvConfig>,
         envs: usize,
         seed: u64,
         noise_std: f32,
+        returns: NStep,
     ) -> Result<Self, LearnerError> {
         if !(noise_std.is_finite() && noise_std >= 0.0) {
             return Err(LearnerError::Config {
@@ -80,7 +69,7 @@ impl Collector {
                 message: format!("{noise_std} must be a number >= 0"),
             });
         }
-        let rollout = Rollout::new(scenario, config, envs, seed)?;
+        let rollout = Rollout::new(scenario, config, envs, seed)?.with_returns(returns);
         Ok(Self {
             rollout,
             noise_std,
@@ -108,6 +97,11 @@ impl Collector {
         self.rollout.episodes()
     }
 
+    /// The most transitions one [`step`](Self::step) can add to [`pending`](Self::pending).
+    pub fn max_transitions_per_step(&self) -> usize {
+        self.rollout.max_transitions_per_step()
+    }
+
     /// One step of every environment; `policy` None means uniform random actions.
     pub fn step(&mut self, policy: Option<&PolicyNet>) -> Result<(), LearnerError> {
         let std = self.noise_std;
@@ -122,14 +116,7 @@ impl Collector {
             None => self.rollout.step(Acting::Random),
         }?;
         self.pending.episodes.extend_from_slice(ended);
-        let t = self.rollout.transitions();
-        let b = &mut self.pending;
-        b.obs.extend_from_slice(t.obs);
-        b.actions.extend_from_slice(t.actions);
-        b.rewards.extend_from_slice(t.rewards);
-        b.next_obs.extend_from_slice(t.next_obs);
-        b.terminated.extend_from_slice(t.terminated);
-        b.truncated.extend_from_slice(t.truncated);
+        self.pending.transitions.extend(&self.rollout.transitions());
         Ok(())
     }
 }

@@ -119,6 +119,7 @@ pub async fn run(
         envs: cfg.distributed.envs_per_actor,
         seed: config.seed,
         noise: cfg.agent.exploration_noise as f32,
+        returns: cfg.agent.returns(),
         batch_transitions: cfg.distributed.batch_transitions,
         obs_dim: cfg.layout().obs_dim(),
         pace: Pace {

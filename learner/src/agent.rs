@@ -384,7 +384,7 @@ impl Agent {
 
     fn update_deterministic(&mut self, batch: &TensorBatch) -> UpdateStats {
         let cfg = &self.cfg;
-        let (gamma, scale, tau) = (cfg.gamma, cfg.reward_scale, cfg.tau);
+        let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
         let smoothing = self.algo != Algo::Ddpg;
         let delay = if self.algo == Algo::Ddpg {
             1
@@ -457,7 +457,8 @@ impl Agent {
     }
 
     fn update_sac(&mut self, batch: &TensorBatch) -> UpdateStats {
-        let (gamma, scale, tau) = (self.cfg.gamma, self.cfg.reward_scale, self.cfg.tau);
+        let cfg = &self.cfg;
+        let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
         let n = batch.rewards.size()[0];
         let eps_next = randn(&mut self.rng, [n, ACT_DIM as i64]);
         let eps = randn(&mut self.rng, [n, ACT_DIM as i64]);

@@ -143,6 +143,11 @@ pub struct AgentConfig {
     pub critic_lr: f64,
     /// Discount factor (Table 1: 0.97).
     pub gamma: f64,
+    /// Steps per return (1 = the paper's one-step TD target). With `n > 1` every transition
+    /// carries `sum_{k<n} gamma^k r_{t+k}` and the observation `n` steps on, and the critics
+    /// bootstrap with `gamma^n` ([`Self::bootstrap_discount`]); see [`crate::rollout::NStep`]
+    /// for episode ends. The actors and the learner read it from the same `[agent]` table.
+    pub n_step: usize,
     /// Soft target update rate (Table 1: 0.001).
     pub tau: f64,
     /// Batch size (Table 1: 256).
@@ -172,6 +177,7 @@ impl Default for AgentConfig {
             actor_lr: 5e-4,
             critic_lr: 5e-4,
             gamma: 0.97,
+            n_step: 1,
             tau: 0.001,
             batch_size: 256,
             reward_scale: 0.01,
@@ -185,7 +191,24 @@ impl Default for AgentConfig {
     }
 }
 
+/// Largest `agent.n_step`: beyond ~1 s of control (10 steps at dt = 0.1 s) the uncorrected
+/// off-policy bias of an n-step return outweighs what it buys.
+pub const MAX_N_STEP: usize = 10;
+
 impl AgentConfig {
+    /// The discount of the bootstrapped value in the critic target: `gamma^n_step`.
+    pub fn bootstrap_discount(&self) -> f64 {
+        self.gamma.powi(self.n_step as i32)
+    }
+
+    /// How the rollout folds rewards into transitions (`n_step` and `gamma`).
+    pub fn returns(&self) -> crate::rollout::NStep {
+        crate::rollout::NStep {
+            n: self.n_step,
+            gamma: self.gamma as f32,
+        }
+    }
+
     /// Range checks; the error names the field.
     pub fn validate(&self) -> Result<(), LearnerError> {
         let bad = |field: &str, msg: String| {
@@ -214,6 +237,12 @@ impl AgentConfig {
         }
         if !(0.0..1.0).contains(&self.gamma) {
             return bad("gamma", format!("must be in [0, 1), got {}", self.gamma));
+        }
+        if !(1..=MAX_N_STEP).contains(&self.n_step) {
+            return bad(
+                "n_step",
+                format!("must be in 1..={MAX_N_STEP}, got {}", self.n_step),
+            );
         }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("tau", format!("must be in (0, 1], got {}", self.tau));

@@ -10,6 +10,8 @@
 //!   without exploration noise).
 //! - [`Rollout`]: the environments, the action and noise generator, per-episode bookkeeping.
 //! - [`EpisodeEnd`]: one finished episode, as every caller reports it.
+//! - [`NStep`]: how rewards fold into transitions (`agent.n_step`), and the per-environment
+//!   windows of steps whose n-step transition is not complete yet.
 //!
 //! The generator is seeded from the environments' seed (`seed ^ ACTION_SEED_SALT`): uniform
 //! warm-up actions and the exploration noise are drawn from it, two values per environment per
@@ -17,7 +19,7 @@
 
 use std::sync::Arc;
 
-use acrnav_replay::TransitionsRef;
+use acrnav_replay::{TransitionColumns, TransitionView, TransitionsRef};
 use acrnav_sim::analysis::SpinDetector;
 use acrnav_sim::{
     ACT_DIM, Contact, EnvConfig, Impact, Outcome, RewardTerms, RobotConfig, Scenario, VecEnv,
@@ -78,6 +80,122 @@ pub struct EpisodeEnd {
     pub reverse_steps: u32,
 }
 
+/// n-step returns (`agent.n_step`, [`crate::config::AgentConfig::returns`]). With `n = 1` a
+/// transition is one step, as in the paper. With `n > 1` the transition of step `t` is
+/// `(s_t, a_t, sum_{k<n} gamma^k r_{t+k}, s_{t+n})` and is emitted `n - 1` steps late; the
+/// critics bootstrap with `gamma^n`. At an episode's end:
+/// - terminated (goal, collision): the last `n - 1` steps' shorter sums are emitted as
+///   terminated transitions, exact since nothing is bootstrapped from a terminal state;
+/// - truncated (time limit): the full window is emitted (bootstrapped with `gamma^n`, exact) and
+///   the shorter ones are dropped, because a `k < n`-step sum would need `gamma^k`, which a
+///   transition does not carry. That loses `n - 1` of an episode's ~500 steps, and only on a
+///   timeout; a sitting that ends mid-episode drops its windows the same way.
+///
+/// The returns are the behaviour policy's rewards, uncorrected (as D4PG and Rainbow); for SAC
+/// the entropy bonus is counted at the bootstrap step only.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NStep {
+    /// Steps per return, at least 1.
+    pub n: usize,
+    /// Discount per step.
+    pub gamma: f32,
+}
+
+impl NStep {
+    /// One-step transitions (the default).
+    pub const ONE: Self = Self { n: 1, gamma: 1.0 };
+}
+
+/// Per-environment rings of the last `n` steps whose transition is not complete, and the
+/// transitions completed in the last step (unused when `n = 1`).
+#[derive(Debug)]
+struct Windows {
+    returns: NStep,
+    obs_dim: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    /// Ring start and length per environment.
+    start: Vec<usize>,
+    len: Vec<usize>,
+    /// The transitions completed in the last step.
+    out: TransitionColumns,
+}
+
+impl Windows {
+    fn new(returns: NStep, envs: usize, obs_dim: usize) -> Self {
+        let n = returns.n;
+        Self {
+            returns,
+            obs_dim,
+            obs: vec![0.0; envs * n * obs_dim],
+            actions: vec![0.0; envs * n * ACT_DIM],
+            rewards: vec![0.0; envs * n],
+            start: vec![0; envs],
+            len: vec![0; envs],
+            out: TransitionColumns::with_capacity(envs * n, obs_dim, ACT_DIM),
+        }
+    }
+
+    /// Adds environment `env`'s step `(obs, action, reward)` to its window and emits what it
+    /// completes, given the step's next observation and end flags.
+    fn record(&mut self, env: usize, step: StepRow<'_>) {
+        let (n, d) = (self.returns.n, self.obs_dim);
+        debug_assert!(self.len[env] < n, "a window never stays full");
+        let slot = env * n + (self.start[env] + self.len[env]) % n;
+        self.obs[slot * d..(slot + 1) * d].copy_from_slice(step.obs);
+        self.actions[slot * ACT_DIM..(slot + 1) * ACT_DIM].copy_from_slice(step.action);
+        self.rewards[slot] = step.reward;
+        self.len[env] += 1;
+        if self.len[env] == n {
+            self.emit_front(env, step);
+        }
+        if step.terminated {
+            while self.len[env] > 0 {
+                self.emit_front(env, step);
+            }
+        }
+        if step.terminated || step.truncated {
+            self.start[env] = 0;
+            self.len[env] = 0;
+        }
+    }
+
+    /// Emits the transition of the oldest step in `env`'s window, its return summed over the
+    /// window, and drops that step.
+    fn emit_front(&mut self, env: usize, step: StepRow<'_>) {
+        let (n, d) = (self.returns.n, self.obs_dim);
+        let first = env * n + self.start[env];
+        let mut ret = 0.0f32;
+        let mut discount = 1.0f32;
+        for k in 0..self.len[env] {
+            ret += discount * self.rewards[env * n + (self.start[env] + k) % n];
+            discount *= self.returns.gamma;
+        }
+        self.out.push(TransitionView {
+            obs: &self.obs[first * d..(first + 1) * d],
+            action: &self.actions[first * ACT_DIM..(first + 1) * ACT_DIM],
+            reward: ret,
+            next_obs: step.next_obs,
+            terminated: step.terminated,
+            truncated: step.truncated,
+        });
+        self.start[env] = (self.start[env] + 1) % n;
+        self.len[env] -= 1;
+    }
+}
+
+/// One environment's step as the windows take it.
+#[derive(Clone, Copy)]
+struct StepRow<'a> {
+    obs: &'a [f32],
+    action: &'a [f32],
+    reward: f32,
+    next_obs: &'a [f32],
+    terminated: bool,
+    truncated: bool,
+}
+
 /// `n` environments stepped together (see the module doc).
 pub struct Rollout {
     venv: VecEnv,
@@ -102,6 +220,8 @@ pub struct Rollout {
     ended: Vec<EpisodeEnd>,
     env_steps: u64,
     episodes: u64,
+    /// n-step windows, `None` for one-step transitions.
+    windows: Option<Windows>,
 }
 
 impl std::fmt::Debug for Rollout {
@@ -158,7 +278,23 @@ impl Rollout {
             venv,
             env_steps: 0,
             episodes: 0,
+            windows: None,
         })
+    }
+
+    /// Folds rewards into `returns.n`-step transitions from now on ([`NStep`]); `n = 1` keeps
+    /// one-step transitions.
+    pub fn with_returns(mut self, returns: NStep) -> Self {
+        debug_assert!(returns.n >= 1, "n-step returns need n >= 1");
+        self.windows =
+            (returns.n > 1).then(|| Windows::new(returns, self.venv.len(), self.obs_dim));
+        self
+    }
+
+    /// The most transitions one step can complete: `n` per environment (a terminal step
+    /// flushes a full window).
+    pub fn max_transitions_per_step(&self) -> usize {
+        self.venv.len() * self.windows.as_ref().map_or(1, |w| w.returns.n)
     }
 
     /// Environments.
@@ -225,6 +361,9 @@ impl Rollout {
         self.robot.to_physical(&self.actions, &mut self.physical);
         self.venv.step(&self.physical)?;
         self.ended.clear();
+        if let Some(w) = &mut self.windows {
+            w.out.clear();
+        }
         for i in 0..n {
             let done = self.venv.terminated[i] || self.venv.truncated[i];
             let src = if done {
@@ -233,6 +372,19 @@ impl Rollout {
                 &self.venv.observations
             };
             self.next_obs[i * d..(i + 1) * d].copy_from_slice(&src[i * d..(i + 1) * d]);
+            if let Some(w) = &mut self.windows {
+                w.record(
+                    i,
+                    StepRow {
+                        obs: &self.acted[i * d..(i + 1) * d],
+                        action: &self.actions[i * ACT_DIM..(i + 1) * ACT_DIM],
+                        reward: self.venv.rewards[i],
+                        next_obs: &self.next_obs[i * d..(i + 1) * d],
+                        terminated: self.venv.terminated[i],
+                        truncated: self.venv.truncated[i],
+                    },
+                );
+            }
             let info = &self.venv.infos[i];
             self.returns[i] += self.venv.rewards[i];
             for (acc, t) in self.terms[i].iter_mut().zip(info.reward.parts()) {
@@ -267,8 +419,13 @@ impl Rollout {
         Ok(&self.ended)
     }
 
-    /// The last step's transitions, as columns.
+    /// The transitions the last step completed, as columns: one per environment for one-step
+    /// returns; with [`NStep`] `n > 1`, between none and `n` per environment, each
+    /// environment's oldest first, environments in order (empty in the first `n - 1` steps).
     pub fn transitions(&self) -> TransitionsRef<'_> {
+        if let Some(w) = &self.windows {
+            return w.out.view();
+        }
         TransitionsRef {
             obs: &self.acted,
             actions: &self.actions,

@@ -506,7 +506,8 @@ impl Trainer {
             Arc::new(cfg.env.clone()),
             cfg.train.num_envs,
             sitting_seed(cfg.seed, state.sittings),
-        )?;
+        )?
+        .with_returns(cfg.agent.returns());
         let recent = state.recent.iter().copied().collect();
         let mut agent = agent;
         agent.set_env_config(cfg.env.clone());
@@ -597,7 +598,10 @@ impl Trainer {
                     self.recent.pop_front();
                 }
             }
-            self.replay.push_batch(self.rollout.transitions())?;
+            let completed = self.rollout.transitions();
+            if !completed.is_empty() {
+                self.replay.push_batch(completed)?;
+            }
             self.state.env_steps += n as u64;
 
             if self.state.env_steps >= self.cfg.train.warmup_steps

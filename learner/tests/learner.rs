@@ -1,6 +1,6 @@
 //! Integration tests of the learner crate, one binary: libtorch and the networks here, then the
-//! regulariser, the agents' updates, checkpoints, the policy file, configuration and a short
-//! end-to-end learning run in the modules below.
+//! regulariser, the agents' updates, checkpoints, the policy file, configuration, n-step
+//! returns and a short end-to-end learning run in the modules below.
 
 #[path = "learner/common.rs"]
 mod common;
@@ -17,6 +17,8 @@ mod config;
 mod learning;
 #[path = "learner/policy.rs"]
 mod policy;
+#[path = "learner/rollout.rs"]
+mod rollout;
 
 use acrnav_learner::adam::Adam;
 use acrnav_learner::net::Mlp;

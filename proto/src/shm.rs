@@ -42,7 +42,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use acrnav_replay::TransitionsRef;
+use acrnav_replay::{TransitionColumns, TransitionView, TransitionsRef};
 
 use crate::validate::{self, ValidationError};
 
@@ -711,12 +711,7 @@ impl ShmTransitionSubscriber {
 pub struct ShmScratch {
     layout: RowLayout,
     max_count: usize,
-    obs: Vec<f32>,
-    actions: Vec<f32>,
-    rewards: Vec<f32>,
-    next_obs: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
+    columns: TransitionColumns,
 }
 
 impl ShmScratch {
@@ -725,12 +720,7 @@ impl ShmScratch {
         Self {
             layout: RowLayout { obs_dim, act_dim },
             max_count,
-            obs: Vec::with_capacity(max_count * obs_dim),
-            actions: Vec::with_capacity(max_count * act_dim),
-            rewards: Vec::with_capacity(max_count),
-            next_obs: Vec::with_capacity(max_count * obs_dim),
-            terminated: Vec::with_capacity(max_count),
-            truncated: Vec::with_capacity(max_count),
+            columns: TransitionColumns::with_capacity(max_count, obs_dim, act_dim),
         }
     }
 
@@ -755,12 +745,7 @@ impl ShmScratch {
         validate::dims(u64::from(header.obs_dim), u64::from(header.act_dim), od, ad)?;
         let n = validate::count(u64::from(header.count), self.max_count)?;
         validate::length("payload", rows.len(), n, l.row_len())?;
-        self.obs.clear();
-        self.actions.clear();
-        self.rewards.clear();
-        self.next_obs.clear();
-        self.terminated.clear();
-        self.truncated.clear();
+        self.columns.clear();
         for (r, row) in rows.chunks_exact(l.row_len()).enumerate() {
             let fields: [(&'static str, &[f32], usize); 4] = [
                 ("obs", &row[..od], od),
@@ -789,22 +774,16 @@ impl ShmScratch {
             };
             let terminated = flag("terminated", row[l.terminated_at()])?;
             let truncated = flag("truncated", row[l.terminated_at() + 1])?;
-            self.obs.extend_from_slice(&row[..od]);
-            self.actions.extend_from_slice(&row[od..od + ad]);
-            self.rewards.push(row[od + ad]);
-            self.next_obs
-                .extend_from_slice(&row[l.next_obs_at()..l.terminated_at()]);
-            self.terminated.push(terminated);
-            self.truncated.push(truncated);
+            self.columns.push(TransitionView {
+                obs: &row[..od],
+                action: &row[od..od + ad],
+                reward: row[od + ad],
+                next_obs: &row[l.next_obs_at()..l.terminated_at()],
+                terminated,
+                truncated,
+            });
         }
-        Ok(TransitionsRef {
-            obs: &self.obs,
-            actions: &self.actions,
-            rewards: &self.rewards,
-            next_obs: &self.next_obs,
-            terminated: &self.terminated,
-            truncated: &self.truncated,
-        })
+        Ok(self.columns.view())
     }
 }
 

@@ -86,6 +86,99 @@ impl TransitionsRef<'_> {
     }
 }
 
+/// Owned, growable columns of transitions: the counterpart of [`TransitionsRef`] for code that
+/// gathers rows before handing them on (an actor's pending batch, the rollout's n-step output,
+/// the shared-memory subscriber's unpacked rows). [`clear`](Self::clear) keeps the allocations.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TransitionColumns {
+    /// Observations, `len × obs_dim`.
+    pub obs: Vec<f32>,
+    /// Actions, `len × act_dim`.
+    pub actions: Vec<f32>,
+    /// Rewards, `len`.
+    pub rewards: Vec<f32>,
+    /// Next observations, `len × obs_dim`.
+    pub next_obs: Vec<f32>,
+    /// Terminal flags, `len`.
+    pub terminated: Vec<bool>,
+    /// Time-limit flags, `len`.
+    pub truncated: Vec<bool>,
+}
+
+impl TransitionColumns {
+    /// Empty columns with room for `rows` transitions.
+    pub fn with_capacity(rows: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            obs: Vec::with_capacity(rows * obs_dim),
+            actions: Vec::with_capacity(rows * act_dim),
+            rewards: Vec::with_capacity(rows),
+            next_obs: Vec::with_capacity(rows * obs_dim),
+            terminated: Vec::with_capacity(rows),
+            truncated: Vec::with_capacity(rows),
+        }
+    }
+
+    /// Transitions held (`rewards.len()`).
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// No transitions held.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Empties every column, keeping the allocations.
+    pub fn clear(&mut self) {
+        self.obs.clear();
+        self.actions.clear();
+        self.rewards.clear();
+        self.next_obs.clear();
+        self.terminated.clear();
+        self.truncated.clear();
+    }
+
+    /// Appends one transition.
+    pub fn push(&mut self, t: TransitionView<'_>) {
+        self.obs.extend_from_slice(t.obs);
+        self.actions.extend_from_slice(t.action);
+        self.rewards.push(t.reward);
+        self.next_obs.extend_from_slice(t.next_obs);
+        self.terminated.push(t.terminated);
+        self.truncated.push(t.truncated);
+    }
+
+    /// Appends a batch.
+    pub fn extend(&mut self, t: &TransitionsRef<'_>) {
+        self.obs.extend_from_slice(t.obs);
+        self.actions.extend_from_slice(t.actions);
+        self.rewards.extend_from_slice(t.rewards);
+        self.next_obs.extend_from_slice(t.next_obs);
+        self.terminated.extend_from_slice(t.terminated);
+        self.truncated.extend_from_slice(t.truncated);
+    }
+
+    /// The columns, borrowed.
+    pub fn view(&self) -> TransitionsRef<'_> {
+        TransitionsRef {
+            obs: &self.obs,
+            actions: &self.actions,
+            rewards: &self.rewards,
+            next_obs: &self.next_obs,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+        }
+    }
+}
+
+impl From<&TransitionsRef<'_>> for TransitionColumns {
+    fn from(t: &TransitionsRef<'_>) -> Self {
+        let mut c = Self::default();
+        c.extend(t);
+        c
+    }
+}
+
 /// One stored transition, borrowed from the buffer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TransitionView<'a> {

@@ -12,7 +12,8 @@
 //!
 //! # Layout
 //! - [`buffer`]: [`ReplayBuffer`] (storage, insertion with validation, FIFO ring, read access) and
-//!   [`TransitionsRef`] / [`TransitionView`], the borrowed forms of transitions going in and out.
+//!   [`TransitionsRef`] / [`TransitionView`], the borrowed forms of transitions going in and out,
+//!   and [`TransitionColumns`], their owned, growable form.
 //! - [`batch`]: [`Batch`], the sampled mini-batch, and uniform sampling.
 //! - [`mirror`]: [`Mirror`], a shadow copy brought up to date a bounded number of rows at a
 //!   time, so a checkpoint never holds a live buffer's lock for the whole copy or the write.
@@ -56,6 +57,8 @@ pub mod mirror;
 pub mod persist;
 
 pub use batch::Batch;
-pub use buffer::{DEFAULT_CAPACITY, ReplayBuffer, TransitionView, TransitionsRef};
+pub use buffer::{
+    DEFAULT_CAPACITY, ReplayBuffer, TransitionColumns, TransitionView, TransitionsRef,
+};
 pub use error::ReplayError;
 pub use mirror::Mirror;

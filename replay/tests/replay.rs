@@ -3,38 +3,13 @@
 use std::path::{Path, PathBuf};
 
 use acrnav_replay::persist::{FORMAT_VERSION, HEADER_LEN};
-use acrnav_replay::{Batch, ReplayBuffer, ReplayError, TransitionView, TransitionsRef};
+use acrnav_replay::{Batch, ReplayBuffer, ReplayError, TransitionColumns, TransitionView};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 const OD: usize = 4;
 const AD: usize = 2;
-
-/// Owned transitions whose values encode their global index `k`, so that any stored or sampled
-/// row can be decoded and checked field by field.
-#[derive(Default)]
-struct Owned {
-    obs: Vec<f32>,
-    actions: Vec<f32>,
-    rewards: Vec<f32>,
-    next_obs: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-}
-
-impl Owned {
-    fn as_ref(&self) -> TransitionsRef<'_> {
-        TransitionsRef {
-            obs: &self.obs,
-            actions: &self.actions,
-            rewards: &self.rewards,
-            next_obs: &self.next_obs,
-            terminated: &self.terminated,
-            truncated: &self.truncated,
-        }
-    }
-}
 
 fn obs_of(k: u64, j: usize) -> f32 {
     (k * 100 + j as u64) as f32
@@ -52,8 +27,10 @@ fn truncated_of(k: u64) -> bool {
     k.is_multiple_of(5) && !terminated_of(k)
 }
 
-fn make(range: std::ops::Range<u64>, od: usize, ad: usize) -> Owned {
-    let mut o = Owned::default();
+/// Transitions whose values encode their global index `k`, so that any stored or sampled row can
+/// be decoded and checked field by field.
+fn make(range: std::ops::Range<u64>, od: usize, ad: usize) -> TransitionColumns {
+    let mut o = TransitionColumns::default();
     for k in range {
         o.obs.extend((0..od).map(|j| obs_of(k, j)));
         o.next_obs.extend((0..od).map(|j| next_obs_of(k, j)));
@@ -67,7 +44,7 @@ fn make(range: std::ops::Range<u64>, od: usize, ad: usize) -> Owned {
 
 fn filled(capacity: usize, range: std::ops::Range<u64>) -> ReplayBuffer {
     let mut buf = ReplayBuffer::new(capacity, OD, AD).unwrap();
-    buf.push_batch(make(range, OD, AD).as_ref()).unwrap();
+    buf.push_batch(make(range, OD, AD).view()).unwrap();
     buf
 }
 
@@ -169,7 +146,7 @@ fn fifo_overwrites_oldest_first() {
     assert_eq!((buf.len(), buf.cursor(), buf.total_inserted()), (7, 7, 7));
     assert!(!buf.is_full());
     // A batch that wraps around the end of the ring: slots 7, 8, 9, 0, 1.
-    assert_eq!(buf.push_batch(make(7..12, OD, AD).as_ref()).unwrap(), 5);
+    assert_eq!(buf.push_batch(make(7..12, OD, AD).view()).unwrap(), 5);
     assert_eq!((buf.len(), buf.cursor(), buf.total_inserted()), (10, 2, 12));
     assert!(buf.is_full());
     for s in 0..10 {
@@ -191,19 +168,16 @@ fn batch_larger_than_capacity_keeps_its_last_rows() {
     let mut batched = ReplayBuffer::new(10, OD, AD).unwrap();
     for k in 0..3 {
         one_by_one
-            .push_batch(make(k..k + 1, OD, AD).as_ref())
+            .push_batch(make(k..k + 1, OD, AD).view())
             .unwrap();
     }
-    batched.push_batch(make(0..3, OD, AD).as_ref()).unwrap();
+    batched.push_batch(make(0..3, OD, AD).view()).unwrap();
     for k in 3..28 {
         one_by_one
-            .push_batch(make(k..k + 1, OD, AD).as_ref())
+            .push_batch(make(k..k + 1, OD, AD).view())
             .unwrap();
     }
-    assert_eq!(
-        batched.push_batch(make(3..28, OD, AD).as_ref()).unwrap(),
-        25
-    );
+    assert_eq!(batched.push_batch(make(3..28, OD, AD).view()).unwrap(), 25);
     assert_eq!(snapshot(&batched), snapshot(&one_by_one));
     assert_eq!(
         (batched.len(), batched.cursor(), batched.total_inserted()),
@@ -238,30 +212,30 @@ fn invalid_batches_are_rejected_and_leave_the_buffer_unchanged() {
     };
     let mut o = good();
     o.obs.pop();
-    expect_len(buf.push_batch(o.as_ref()).unwrap_err(), "obs", 12, 11);
+    expect_len(buf.push_batch(o.view()).unwrap_err(), "obs", 12, 11);
     let mut o = good();
     o.actions.push(0.0);
-    expect_len(buf.push_batch(o.as_ref()).unwrap_err(), "actions", 6, 7);
+    expect_len(buf.push_batch(o.view()).unwrap_err(), "actions", 6, 7);
     let mut o = good();
     o.next_obs.truncate(4);
-    expect_len(buf.push_batch(o.as_ref()).unwrap_err(), "next_obs", 12, 4);
+    expect_len(buf.push_batch(o.view()).unwrap_err(), "next_obs", 12, 4);
     let mut o = good();
     o.terminated.pop();
-    expect_len(buf.push_batch(o.as_ref()).unwrap_err(), "terminated", 3, 2);
+    expect_len(buf.push_batch(o.view()).unwrap_err(), "terminated", 3, 2);
     let mut o = good();
     o.truncated.push(false);
-    expect_len(buf.push_batch(o.as_ref()).unwrap_err(), "truncated", 3, 4);
+    expect_len(buf.push_batch(o.view()).unwrap_err(), "truncated", 3, 4);
     // A reward too many: the other fields no longer match n = 4.
     let mut o = good();
     o.rewards.push(1.0);
-    match buf.push_batch(o.as_ref()).unwrap_err() {
+    match buf.push_batch(o.view()).unwrap_err() {
         ReplayError::LengthMismatch { field, n, .. } => assert_eq!((field, n), ("obs", 4)),
         other => panic!("{other:?}"),
     }
     let msg = {
         let mut o = good();
         o.obs.pop();
-        buf.push_batch(o.as_ref()).unwrap_err().to_string()
+        buf.push_batch(o.view()).unwrap_err().to_string()
     };
     assert!(
         msg.contains("obs") && msg.contains("12") && msg.contains("11"),
@@ -286,7 +260,7 @@ fn invalid_batches_are_rejected_and_leave_the_buffer_unchanged() {
             _ => (&mut o.next_obs, OD),
         };
         column[index] = bad;
-        let err = buf.push_batch(o.as_ref()).unwrap_err();
+        let err = buf.push_batch(o.view()).unwrap_err();
         let msg = err.to_string();
         match err {
             ReplayError::NonFinite {
@@ -307,9 +281,9 @@ fn invalid_batches_are_rejected_and_leave_the_buffer_unchanged() {
         assert_eq!(snapshot(&buf), before, "after bad {field}");
     }
 
-    let empty = Owned::default();
+    let empty = TransitionColumns::default();
     assert!(matches!(
-        buf.push_batch(empty.as_ref()),
+        buf.push_batch(empty.view()),
         Err(ReplayError::EmptyBatch)
     ));
     // Wrong dimensions through the single push.
@@ -334,7 +308,7 @@ fn invalid_batches_are_rejected_and_leave_the_buffer_unchanged() {
     assert_eq!(snapshot(&buf), before);
 
     // And a valid batch still goes in afterwards.
-    buf.push_batch(good().as_ref()).unwrap();
+    buf.push_batch(good().view()).unwrap();
     assert_eq!(buf.total_inserted(), 14);
     assert_is(&buf.get(7).unwrap(), 102);
 }
@@ -374,7 +348,7 @@ fn terminated_and_truncated_are_kept_apart() {
 fn samples_are_stored_rows_only() {
     let mut buf = ReplayBuffer::new(50, OD, AD).unwrap();
     for start in (0..130).step_by(13) {
-        buf.push_batch(make(start..start + 13, OD, AD).as_ref())
+        buf.push_batch(make(start..start + 13, OD, AD).view())
             .unwrap();
     }
     assert_eq!((buf.len(), buf.total_inserted()), (50, 130));
@@ -507,8 +481,7 @@ fn save_load_round_trip_is_exact() {
         let path = file_in(&dir, &format!("buf-{}-{}.rpl", cap, range.end));
         let mut orig = ReplayBuffer::new(cap, OD, AD).unwrap();
         if !range.is_empty() {
-            orig.push_batch(make(range.clone(), OD, AD).as_ref())
-                .unwrap();
+            orig.push_batch(make(range.clone(), OD, AD).view()).unwrap();
         }
         orig.save(&path).unwrap();
         let len = fs_len(&path);
@@ -535,8 +508,8 @@ fn save_load_round_trip_is_exact() {
         for chunk in [3u64, 11, 20] {
             let start = orig.total_inserted() + 1000;
             let more = make(start..start + chunk, OD, AD);
-            orig.push_batch(more.as_ref()).unwrap();
-            back.push_batch(more.as_ref()).unwrap();
+            orig.push_batch(more.view()).unwrap();
+            back.push_batch(more.view()).unwrap();
             assert_same(&orig, &back);
         }
     }
@@ -722,7 +695,7 @@ proptest! {
         let mut buf = ReplayBuffer::new(capacity, od, ad).unwrap();
         let mut total = 0u64;
         for n in sizes {
-            let inserted = buf.push_batch(make(total..total + n, od, ad).as_ref()).unwrap();
+            let inserted = buf.push_batch(make(total..total + n, od, ad).view()).unwrap();
             prop_assert_eq!(inserted as u64, n);
             total += n;
             prop_assert_eq!(buf.len() as u64, total.min(capacity as u64));

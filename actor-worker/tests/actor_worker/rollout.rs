@@ -1,6 +1,7 @@
 //! One rollout path: the in-process trainer (`acrnav train`) and an actor-worker's collector,
 //! given the same seed and the same policy, produce identical transitions, bit for bit: warm-up
-//! actions, exploring actions, rewards, next observations and episode ends.
+//! actions, exploring actions, rewards, next observations and episode ends, with one-step and
+//! with n-step returns (`agent.n_step`).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -50,15 +51,18 @@ fn bits(v: &[f32]) -> Vec<u32> {
 
 #[test]
 fn trainer_and_collector_produce_identical_transitions() {
-    for algo in [Algo::AcrTd3, Algo::Sac] {
-        let cfg = config(algo);
+    for (algo, n_step) in [(Algo::AcrTd3, 1), (Algo::Sac, 1), (Algo::AcrTd3, 3)] {
+        let mut cfg = config(algo);
+        cfg.agent.n_step = n_step;
+        cfg.validate().expect("valid n-step config");
+        let algo = format!("{algo:?}, n_step {n_step}");
         let dir = tempfile::tempdir().expect("temp dir");
         let mut trainer = Trainer::create(cfg.clone(), dir.path()).expect("trainer");
         trainer.run(&|| false, &mut |_| {}).expect("trainer runs");
         assert_eq!(
             trainer.agent().updates(),
             0,
-            "{algo:?}: no update may change the policy"
+            "{algo}: no update may change the policy"
         );
         let bytes = trainer.agent().policy_bytes().expect("policy bytes");
         let policy = PolicyNet::from_bytes(&bytes, "the trainer's policy").expect("policy");
@@ -70,6 +74,7 @@ fn trainer_and_collector_produce_identical_transitions() {
             ENVS,
             sitting_seed(cfg.seed, 1),
             cfg.agent.exploration_noise as f32,
+            cfg.agent.returns(),
         )
         .expect("collector");
         while collector.env_steps() < STEPS {
@@ -80,17 +85,27 @@ fn trainer_and_collector_produce_identical_transitions() {
         }
 
         let replay = trainer.replay();
-        let got = &collector.pending;
+        let got = &collector.pending.transitions;
+        // n-step returns hold back each environment's last n - 1 steps (and drop truncated
+        // windows), so only one-step returns give exactly one transition per step.
         assert_eq!(
+            got.len(),
             replay.len(),
-            STEPS as usize,
-            "{algo:?}: trainer transitions"
+            "{algo}: collector and trainer transitions"
         );
-        assert_eq!(got.len(), STEPS as usize, "{algo:?}: collector transitions");
+        if n_step == 1 {
+            assert_eq!(replay.len(), STEPS as usize, "{algo}: trainer transitions");
+        } else {
+            assert!(
+                replay.len() < STEPS as usize && replay.len() + ENVS * n_step >= STEPS as usize,
+                "{algo}: {} transitions from {STEPS} steps",
+                replay.len()
+            );
+        }
         let d = collector.obs_dim();
         for (k, t) in replay.iter().enumerate() {
             let row = |v: &[f32], w: usize| bits(&v[k * w..(k + 1) * w]);
-            let at = format!("{algo:?}: transition {k} (vector step {})", k / ENVS);
+            let at = format!("{algo}: transition {k} (vector step {})", k / ENVS);
             assert_eq!(bits(t.obs), row(&got.obs, d), "{at}: observation");
             assert_eq!(bits(t.action), row(&got.actions, 2), "{at}: action");
             assert_eq!(t.reward.to_bits(), got.rewards[k].to_bits(), "{at}: reward");
@@ -106,12 +121,12 @@ fn trainer_and_collector_produce_identical_transitions() {
         // episodes to end, so the comparison covers both kinds of step and an environment reset.
         assert!(
             got.terminated.iter().any(|&t| t),
-            "{algo:?}: some episode ended"
+            "{algo}: some episode ended"
         );
         let warm_rows = WARMUP as usize * 2;
         assert!(
             got.actions[warm_rows..].iter().any(|a| a.abs() < 0.999),
-            "{algo:?}: policy actions present"
+            "{algo}: policy actions present"
         );
     }
 }

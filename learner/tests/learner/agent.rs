@@ -410,3 +410,38 @@ fn sac_temperature_rises_when_the_target_entropy_is_out_of_reach() {
         "alpha should increase from 0.2 over 50 updates, ended at {end}"
     );
 }
+
+#[test]
+fn n_step_targets_bootstrap_with_gamma_to_the_n() {
+    // An n-step transition's reward is already the discounted sum (the rollout folds it), so the
+    // critic target differs from one-step only in the bootstrap discount: gamma 0.5 with n_step 2
+    // must learn exactly as gamma 0.25 with one-step targets, and differently from gamma 0.5.
+    let cfg = small_config();
+    for algo in [Algo::AcrTd3, Algo::Sac] {
+        let with = |gamma: f64, n_step: usize| {
+            agent(
+                algo,
+                AgentConfig {
+                    gamma,
+                    n_step,
+                    ..cfg.clone()
+                },
+                5,
+            )
+        };
+        let (mut two_step, mut quarter, mut half) = (with(0.5, 2), with(0.25, 1), with(0.5, 1));
+        copy_weights(&two_step, &quarter);
+        copy_weights(&two_step, &half);
+        for b in &random_batches(21, 3, 64) {
+            let (s2, s4, s1) = (two_step.update(b), quarter.update(b), half.update(b));
+            assert_eq!(
+                s2.critic_loss, s4.critic_loss,
+                "{algo:?}: gamma 0.5, n 2 against gamma 0.25"
+            );
+            assert_ne!(
+                s2.critic_loss, s1.critic_loss,
+                "{algo:?}: the bootstrap discount must differ from one-step gamma 0.5"
+            );
+        }
+    }
+}

@@ -41,6 +41,8 @@ fn out_of_range_values_name_their_field() {
     for (text, field) in [
         ("[agent]\ngamma = 1.5", "agent.gamma"),
         ("[agent]\ntau = 0.0", "agent.tau"),
+        ("[agent]\nn_step = 0", "agent.n_step"),
+        ("[agent]\nn_step = 11", "agent.n_step"),
         ("[agent]\nhidden = []", "agent.hidden"),
         ("[agent.acr]\nsmooth_coef = -1.0", "agent.acr.smooth_coef"),
         ("[agent.sac]\ninit_alpha = 0.0", "agent.sac.init_alpha"),
@@ -76,6 +78,8 @@ fn defaults_are_the_papers_table_1() {
     assert_eq!(a.actor_lr, 5e-4, "actor learning rate");
     assert_eq!(a.critic_lr, 5e-4, "critic learning rate");
     assert_eq!(a.gamma, 0.97, "discount");
+    assert_eq!(a.n_step, 1, "one-step TD targets");
+    assert_eq!(a.bootstrap_discount(), 0.97, "one-step bootstrap discount");
     assert_eq!(a.tau, 0.001, "soft update rate");
     assert_eq!(a.batch_size, 256, "batch size");
     assert_eq!(cfg.train.replay_capacity, 2_000_000, "replay capacity");

@@ -13,7 +13,7 @@ use std::sync::{Mutex, MutexGuard};
 
 use acrnav_proto::ValidationError;
 use acrnav_proto::shm::*;
-use acrnav_replay::TransitionsRef;
+use acrnav_replay::TransitionColumns;
 
 use crate::common::*;
 
@@ -30,37 +30,19 @@ fn limits() -> ShmLimits {
 fn receive_one(
     sub: &ShmTransitionSubscriber,
     scratch: &mut ShmScratch,
-) -> Option<(ShmBatchHeader, Result<Owned, ValidationError>)> {
-    sub.receive(|h, rows| (*h, scratch.unpack(h, rows).map(|t| Owned::from(&t))))
-        .unwrap()
+) -> Option<(ShmBatchHeader, Result<TransitionColumns, ValidationError>)> {
+    sub.receive(|h, rows| {
+        (
+            *h,
+            scratch.unpack(h, rows).map(|t| TransitionColumns::from(&t)),
+        )
+    })
+    .unwrap()
 }
 
-#[derive(Debug, PartialEq)]
-struct Owned {
-    obs: Vec<f32>,
-    actions: Vec<f32>,
-    rewards: Vec<f32>,
-    next_obs: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-}
-
-impl From<&TransitionsRef<'_>> for Owned {
-    fn from(t: &TransitionsRef<'_>) -> Self {
-        Self {
-            obs: t.obs.to_vec(),
-            actions: t.actions.to_vec(),
-            rewards: t.rewards.to_vec(),
-            next_obs: t.next_obs.to_vec(),
-            terminated: t.terminated.to_vec(),
-            truncated: t.truncated.to_vec(),
-        }
-    }
-}
-
-fn owned_batch(first: usize, n: usize) -> Owned {
+fn owned_batch(first: usize, n: usize) -> TransitionColumns {
     let b = batch(first, n);
-    Owned::from(&b.as_transitions())
+    TransitionColumns::from(&b.as_transitions())
 }
 
 #[test]
