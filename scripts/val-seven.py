@@ -42,6 +42,20 @@ def signed_ci(xs):
     return f"{m:+.1f} ± {100 * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5:.1f}"
 
 
+def welch_ci(xs, ys):
+    """`mean(xs) - mean(ys) ± CI` in points, unpaired (Welch: Satterthwaite degrees of freedom,
+    rounded down, so the interval errs wide)."""
+    if len(xs) < 2 or len(ys) < 2:
+        return "-"
+    vx, vy = statistics.variance(xs) / len(xs), statistics.variance(ys) / len(ys)
+    m = 100 * (statistics.mean(xs) - statistics.mean(ys))
+    if vx + vy == 0:
+        return f"{m:+.1f} ± 0.0"
+    df = (vx + vy) ** 2 / (vx**2 / (len(xs) - 1) + vy**2 / (len(ys) - 1))
+    t = T95.get(max(1, int(df)), 1.96)
+    return f"{m:+.1f} ± {100 * t * (vx + vy) ** 0.5:.1f}"
+
+
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
     runs = {}  # label -> {seed: (seven, six, worlds, run)}
@@ -65,10 +79,14 @@ def main():
         "The six tuning worlds and val-cross (scenarios/validation/, the generator), fixed sets of "
         "500 episodes each, eval seed 1000; per recipe the mean over its training seeds ± 95 % CI "
         f"over seeds (Student t), and the difference to the recipe's {RECIPE} paired by training "
-        "seed (points). Tuning only: the test worlds are not in it.\n"
+        "seed (points). Tuning only: the test worlds are not in it.\n\n"
+        "A seed pairs a seed number, not the same episodes: runs trained at different commits "
+        "draw other episodes from the first step on (the archived runs span several commits, each "
+        "in its run.json), so the last column also gives the unpaired difference to all of "
+        f"{RECIPE}'s seeds (Welch), which does not lean on the pairing.\n"
     )
-    print("| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to ACR-TD3, by seed | paired difference, mean ± CI |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to ACR-TD3, by seed | paired difference, mean ± CI | unpaired difference to all ACR-TD3 seeds (Welch) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     order = [RECIPE] + sorted(l for l in runs if l != RECIPE)
     for label in order:
         by_seed = runs[label]
@@ -83,10 +101,12 @@ def main():
         paired = [f"s{s} {100 * d:+.1f}" for s, d in diffs]
         paired_txt = ", ".join(paired) if label != RECIPE else "(the reference)"
         paired_ci = signed_ci([d for _, d in diffs]) if label != RECIPE and diffs else "-"
+        base_seven = [v[0] for v in base.values()]
+        unpaired = welch_ci(seven, base_seven) if label != RECIPE else "-"
         print(
             f"| {label} | {', '.join(str(s) for s in seeds)} | {mean_ci(seven)} "
             f"| {mean_ci(six)} | {100 * world('val-cross'):.1f} "
-            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} | {paired_ci} |"
+            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} | {paired_ci} | {unpaired} |"
         )
     print("\nRuns: " + "; ".join(
         f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
