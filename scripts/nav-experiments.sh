@@ -122,12 +122,15 @@ RUNS=(
   "ablations/budget-1200k-s0 configs/ablations/nav-budget-1200k.toml acr-td3 0 ACR-TD3 budget-1200k"
   "ablations/budget-1200k-s1 configs/ablations/nav-budget-1200k.toml acr-td3 1 ACR-TD3 budget-1200k"
   "ablations/budget-1200k-s2 configs/ablations/nav-budget-1200k.toml acr-td3 2 ACR-TD3 budget-1200k"
+  # Round 13 (Next 1): seeds 3 and 4 of the budget; stated before their runs.
+  "ablations/budget-1200k-s3 configs/ablations/nav-budget-1200k.toml acr-td3 3 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s4 configs/ablations/nav-budget-1200k.toml acr-td3 4 ACR-TD3 budget-1200k"
   # Round 12 (Next 2): the discount, agent.gamma 0.99 instead of 0.97, 3 seeds at 600k; stated
   # before its runs.
   "ablations/gamma99-s0 configs/ablations/nav-gamma99.toml acr-td3 0 ACR-TD3 gamma-0.99"
   "ablations/gamma99-s1 configs/ablations/nav-gamma99.toml acr-td3 1 ACR-TD3 gamma-0.99"
   "ablations/gamma99-s2 configs/ablations/nav-gamma99.toml acr-td3 2 ACR-TD3 gamma-0.99"
-  # Round 13 (Next): three-step returns, agent.n_step 3, 3 seeds at 600k; stated before its runs.
+  # Round 13 (Next 2): three-step returns, agent.n_step 3, 3 seeds at 600k; stated before its runs.
   "ablations/nstep3-s0 configs/ablations/nav-nstep3.toml acr-td3 0 ACR-TD3 n-step-3"
   "ablations/nstep3-s1 configs/ablations/nav-nstep3.toml acr-td3 1 ACR-TD3 n-step-3"
   "ablations/nstep3-s2 configs/ablations/nav-nstep3.toml acr-td3 2 ACR-TD3 n-step-3"
