@@ -15,7 +15,12 @@
 #      (every gRPC server or none, https:// exactly when TLS, a CA for every TLS client), a
 #      Secret per component for the private keys (no pod holds another's), client certificates
 #      for every client when a server requires them, and TLS in the default overlay
-#      (overlays/example) and mutual TLS in overlays/example-mtls.
+#      (overlays/example) and mutual TLS in overlays/example-mtls;
+#   4. cert-manager.io/v1 objects (no Kubernetes schema covers them) strictly against the v1
+#      API's fields, and what the certificates must do: TLS Secrets written by Certificates
+#      (overlays/example-cert-manager), issuers rendered, one CA issuer for every mounted leaf,
+#      the CA's Secret mounted by no pod, server auth and SANs covering every dialled host,
+#      client auth under mutual TLS; each check must refuse a copy of the overlay broken its way.
 # Tools go to .deps/k8s-tools (git-ignored), installed once with pip and reused after that.
 # Prints one line per overlay and exits non-zero naming the overlay and the object on failure.
 set -euo pipefail
@@ -115,8 +120,11 @@ WORKLOAD_KINDS = {"StatefulSet", "Deployment", "Job", "DaemonSet"}
 # Secret of each component (deploy/make-tls-secrets.sh).
 EXTERNAL_SECRETS = {"acrnav-tls-replay", "acrnav-tls-learner", "acrnav-tls-actor"}
 # Overlays that must be TLS (the default one) and mutual TLS.
-REQUIRE_TLS = {"overlays/example", "overlays/example-mtls"}
-REQUIRE_MTLS = {"overlays/example-mtls"}
+REQUIRE_TLS = {"overlays/example", "overlays/example-mtls", "overlays/example-cert-manager"}
+REQUIRE_MTLS = {"overlays/example-mtls", "overlays/example-cert-manager"}
+# Overlays whose TLS Secrets cert-manager writes (deploy/components/cert-manager): every TLS
+# Secret a pod mounts must come from a Certificate of the overlay.
+REQUIRE_CERT_MANAGER = {"overlays/example-cert-manager"}
 # The base mounts Secret acrnav-token but leaves creating it to the overlays.
 EXTERNAL_SECRETS_BY_TARGET = {"base": {"acrnav-token"}}
 DEFAULT_EXPECT = {
@@ -139,6 +147,73 @@ PLACEHOLDER_WORDS = tuple(re.findall(r'"([^"]+)"', re.search(
     r"pub const PLACEHOLDER_WORDS: \[&str; \d+\] =\s*\[([^\]]*)\]", _SECURITY_RS).group(1)))
 assert MIN_TOKEN_BYTES > 0 and PLACEHOLDER_WORDS, "token rule not found in ops/src/security.rs"
 TRAIN_KEYS = {"algo", "seed", "scenario", "train", "agent", "env", "distributed"}
+
+# cert-manager.io/v1: the Kubernetes schemas do not cover its CRDs, so its objects are checked
+# here, strictly, against the fields of the v1 API (cert-manager.io/docs/reference/api-docs).
+CM_API = "cert-manager.io/v1"
+_ISSUER_SPEC = {"acme", "ca", "selfSigned", "vault", "venafi"}
+CM_SPEC = {
+    "Certificate": {"additionalOutputFormats", "commonName", "dnsNames", "duration",
+                    "emailAddresses", "encodeUsagesInRequest", "ipAddresses", "isCA", "issuerRef",
+                    "keystores", "literalSubject", "nameConstraints", "otherNames", "privateKey",
+                    "renewBefore", "renewBeforePercentage", "revisionHistoryLimit", "secretName",
+                    "secretTemplate", "subject", "uris", "usages"},
+    "Issuer": _ISSUER_SPEC,
+    "ClusterIssuer": _ISSUER_SPEC,
+}
+CM_REQUIRED = {"Certificate": {"secretName", "issuerRef"}}
+CM_NESTED = {
+    ("Certificate", "issuerRef"): {"name", "kind", "group"},
+    ("Certificate", "privateKey"): {"algorithm", "encoding", "rotationPolicy", "size"},
+    ("Issuer", "ca"): {"secretName", "crlDistributionPoints", "ocspServers", "issuingCertificateURLs"},
+    ("Issuer", "selfSigned"): {"crlDistributionPoints"},
+}
+CM_USAGES = {"signing", "digital signature", "content commitment", "key encipherment",
+             "key agreement", "data encipherment", "cert sign", "crl sign", "encipher only",
+             "decipher only", "any", "server auth", "client auth", "code signing",
+             "email protection", "s/mime", "ipsec end system", "ipsec tunnel", "ipsec user",
+             "timestamping", "ocsp signing", "microsoft sgc", "netscape sgc"}
+CM_DURATION = re.compile(r"(\d+(\.\d+)?(h|m|s|ms))+")
+
+
+def cert_manager_schema(d):
+    """Problems of one cert-manager.io/v1 object against the v1 API's fields (strict)."""
+    kind = d.get("kind")
+    if kind not in CM_SPEC:
+        return [f"no schema: {CM_API} kind {kind!r} is not checked here"]
+    out = [f"unknown top-level field {k!r}" for k in d if k not in ("apiVersion", "kind", "metadata", "spec")]
+    spec = d.get("spec") or {}
+    out += [f"spec: unknown field {k!r}" for k in spec if k not in CM_SPEC[kind]]
+    out += [f"spec.{k} is required" for k in sorted(CM_REQUIRED.get(kind, set()) - set(spec))]
+    for (k_, field), allowed in CM_NESTED.items():
+        if k_ in (kind, "Issuer" if kind == "ClusterIssuer" else None) and isinstance(spec.get(field), dict):
+            out += [f"spec.{field}: unknown field {k!r}" for k in spec[field] if k not in allowed]
+    if kind != "Certificate":
+        if len(set(spec) & _ISSUER_SPEC) != 1:
+            out.append(f"spec must name exactly one issuer type of {sorted(_ISSUER_SPEC)}")
+        return out
+    if not (spec.get("issuerRef") or {}).get("name"):
+        out.append("spec.issuerRef.name is required")
+    out += [f"spec.usages: unknown usage {u!r}" for u in spec.get("usages", []) if u not in CM_USAGES]
+    for f in ("duration", "renewBefore"):
+        if f in spec and not CM_DURATION.fullmatch(str(spec[f])):
+            out.append(f"spec.{f} {spec[f]!r} is no Go duration")
+    pk = spec.get("privateKey") or {}
+    if pk.get("algorithm", "RSA") not in ("RSA", "ECDSA", "Ed25519"):
+        out.append(f"spec.privateKey.algorithm {pk['algorithm']!r}")
+    if pk.get("encoding", "PKCS1") not in ("PKCS1", "PKCS8"):
+        out.append(f"spec.privateKey.encoding {pk['encoding']!r}")
+    if pk.get("rotationPolicy", "Always") not in ("Always", "Never"):
+        out.append(f"spec.privateKey.rotationPolicy {pk['rotationPolicy']!r}")
+    return out
+
+
+def san_covers(names, host):
+    """Whether a certificate's dnsNames (with `*.` wildcards) or ipAddresses cover `host`."""
+    for n in names:
+        if n == host or (n.startswith("*.") and "." in host and host.split(".", 1)[1] == n[2:]):
+            return True
+    return False
 
 
 def self_test():
@@ -190,9 +265,12 @@ def covered(path, mounts):
     return any(path == m or path.startswith(m.rstrip("/") + "/") for m in mounts)
 
 
-def check(label, path):
+def load(path):
+    return [d for d in yaml.safe_load_all(open(path)) if d]
+
+
+def check(label, docs):
     errors = []
-    docs = [d for d in yaml.safe_load_all(open(path)) if d]
     objs = {}
     for d in docs:
         key = (d.get("kind"), d.get("metadata", {}).get("name"))
@@ -212,16 +290,20 @@ def check(label, path):
             elif any(w in token.lower() for w in PLACEHOLDER_WORDS):
                 err((kind, name), "the token is a placeholder; the servers refuse it (write a random one: head -c 32 /dev/urandom | base64)")
 
-    # 1. The Kubernetes schemas, strict.
+    # 1. The Kubernetes schemas, strict (cert-manager's objects against its v1 fields).
     for d in docs:
         key = (d.get("kind"), d.get("metadata", {}).get("name"))
-        try:
-            kv.validate(d, K8S, strict=True)
-        except kv.ValidationError as e:
-            where = ".".join(str(p) for p in e.path) or "(top)"
-            err(key, f"schema (Kubernetes {K8S}, strict): {where}: {e.message}")
-        except kv.SchemaNotFoundError as e:
-            err(key, f"no schema: {e.message}")
+        if d.get("apiVersion") == CM_API:
+            for m in cert_manager_schema(d):
+                err(key, f"schema ({CM_API}, strict): {m}")
+        else:
+            try:
+                kv.validate(d, K8S, strict=True)
+            except kv.ValidationError as e:
+                where = ".".join(str(p) for p in e.path) or "(top)"
+                err(key, f"schema (Kubernetes {K8S}, strict): {where}: {e.message}")
+            except kv.SchemaNotFoundError as e:
+                err(key, f"no schema: {e.message}")
         if key[0] != "Namespace" and \
                 d.get("metadata", {}).get("labels", {}).get("app.kubernetes.io/part-of") != "acrnav":
             err(key, "label app.kubernetes.io/part-of=acrnav missing")
@@ -238,7 +320,9 @@ def check(label, path):
     if svc and svc["spec"].get("clusterIP") != "None":
         err(("Service", "acrnav-replay"), "must be headless (clusterIP: None)")
     configmaps = {n: d for (k, n), d in objs.items() if k == "ConfigMap"}
-    secrets = {n for (k, n) in objs if k == "Secret"}
+    secrets = {n for (k, n) in objs if k == "Secret"} | \
+        {d["spec"]["secretName"] for (k, _), d in objs.items()
+         if k == "Certificate" and d.get("apiVersion") == CM_API and (d.get("spec") or {}).get("secretName")}
     external = EXTERNAL_SECRETS | EXTERNAL_SECRETS_BY_TARGET.get(label, set())
     train = [(n, d) for n, d in configmaps.items() if "train.toml" in d.get("data", {})]
     if not train:
@@ -251,6 +335,10 @@ def check(label, path):
     servers = []  # (container obj, tls, mtls) of every container serving gRPC
     clients = []  # (container obj, args) of every container dialling --replay/--learner
     key_secrets = collections.defaultdict(set)  # TLS key Secret -> workloads mounting it
+    cert_secrets = {}  # (workload kind, name) -> the Secret holding its --tls-cert
+    client_cert_secrets = []  # (container obj, Secret holding its --tls-client-cert)
+    dialled = []  # (container obj, url, host, Service, StatefulSet or None) of every client address
+    mounted_secrets = collections.defaultdict(set)  # Secret -> workloads mounting it
     for kind, name, w in workloads:
         obj = (kind, name)
         spec = w["spec"]
@@ -297,6 +385,8 @@ def check(label, path):
         volumes = {v["name"]: v for v in pod.get("volumes", [])}
         claims = {c["metadata"]["name"] for c in spec.get("volumeClaimTemplates", [])}
         for v in volumes.values():
+            if "secret" in v:
+                mounted_secrets[v["secret"]["secretName"]].add(name)
             if "configMap" in v and v["configMap"]["name"] not in configmaps:
                 err(obj, f"volume {v['name']}: ConfigMap {v['configMap']['name']} is not rendered")
             if "secret" in v:
@@ -387,13 +477,17 @@ def check(label, path):
                 servers.append((cobj, bool(flag(args, "tls-cert")), bool(flag(args, "tls-client-ca"))))
             if flag(args, "replay") or flag(args, "learner"):
                 clients.append((cobj, args))
+            def secret_of(path):
+                m = max((m for m in mounts if covered(path, [m])), key=len, default=None)
+                return volumes.get(mounts.get(m), {}).get("secret", {}).get("secretName")
             for fl in ("tls-key", "tls-client-key"):
                 key = flag(args, fl)
-                if key:
-                    m = max((m for m in mounts if covered(key, [m])), key=len, default=None)
-                    sec = volumes.get(mounts.get(m), {}).get("secret", {}).get("secretName")
-                    if sec:
-                        key_secrets[sec].add(name)
+                if key and secret_of(key):
+                    key_secrets[secret_of(key)].add(name)
+            if flag(args, "tls-cert") and secret_of(flag(args, "tls-cert")):
+                cert_secrets[(kind, name)] = secret_of(flag(args, "tls-cert"))
+            if flag(args, "tls-client-cert") and secret_of(flag(args, "tls-client-cert")):
+                client_cert_secrets.append((cobj, secret_of(flag(args, "tls-client-cert"))))
             for fl in ("config", "token-file", "tls-cert", "tls-key", "tls-ca", "tls-client-ca",
                        "tls-client-cert", "tls-client-key", "checkpoint-dir", "out"):
                 val = flag(args, fl)
@@ -427,8 +521,10 @@ def check(label, path):
                         err(cobj, f"--{fl}={url}: pod {pod_name} is no replica of a StatefulSet governed by Service {svc_name}")
                     if services[svc_name]["spec"].get("clusterIP") != "None":
                         err(cobj, f"--{fl}={url}: pod DNS names need Service {svc_name} to be headless")
+                    dialled.append((cobj, url, host, svc_name, sts_name))
                 else:
                     svc_name = labels_[0]
+                    dialled.append((cobj, url, host, svc_name, None))
                 if svc_name not in services:
                     err(cobj, f"--{fl}={url}: no Service {svc_name}")
                 elif port not in [p["port"] for p in services[svc_name]["spec"].get("ports", [])]:
@@ -464,6 +560,85 @@ def check(label, path):
     for sec, users in key_secrets.items():
         if len(users) > 1:
             err(("Secret", sec), f"holds a private key mounted by {sorted(users)}: give each component its own")
+
+    # 3c. cert-manager: the Certificates write the TLS Secrets the pods mount, signed by one CA,
+    # for the names the clients dial and the uses the deployment needs.
+    cm_certs = {n: d for (k, n), d in objs.items() if k == "Certificate" and d.get("apiVersion") == CM_API}
+    cm_issuers = {(k, n): d for (k, n), d in objs.items() if k in ("Issuer", "ClusterIssuer")
+                  and d.get("apiVersion") == CM_API}
+    by_secret = {}
+    for cname, c in cm_certs.items():
+        sec = c.get("spec", {}).get("secretName")
+        if sec in by_secret:
+            err(("Certificate", cname), f"writes Secret {sec}, as Certificate {by_secret[sec]} does")
+        by_secret[sec] = cname
+
+    def issuer_of(c):
+        ref = c.get("spec", {}).get("issuerRef") or {}
+        return (ref.get("kind", "Issuer"), ref.get("name"))
+
+    for cname, c in cm_certs.items():
+        ref = c.get("spec", {}).get("issuerRef") or {}
+        if ref.get("group", "cert-manager.io") != "cert-manager.io":
+            err(("Certificate", cname), f"issuerRef.group {ref['group']!r} is no cert-manager issuer checked here")
+        elif issuer_of(c) not in cm_issuers:
+            err(("Certificate", cname), f"issuerRef {issuer_of(c)[0]}/{issuer_of(c)[1]} is not rendered")
+    for (ik, iname), i in cm_issuers.items():
+        ca_sec = (i.get("spec", {}).get("ca") or {}).get("secretName")
+        if ca_sec is None:
+            continue
+        root = cm_certs.get(by_secret.get(ca_sec))
+        if root is None:
+            err((ik, iname), f"ca.secretName {ca_sec} is written by no Certificate of this overlay")
+        elif root["spec"].get("isCA") is not True:
+            err((ik, iname), f"ca.secretName {ca_sec} is written by Certificate {by_secret[ca_sec]}, which is not isCA")
+        if ca_sec in mounted_secrets:
+            err(("Secret", ca_sec), f"holds the CA's private key and is mounted by {sorted(mounted_secrets[ca_sec])}")
+    tls_mounted = set(cert_secrets.values()) | {s_ for _, s_ in client_cert_secrets}
+    if label in REQUIRE_CERT_MANAGER:
+        for sec in sorted(tls_mounted - set(by_secret)):
+            err(("Secret", sec), "mounted for TLS but written by no cert-manager Certificate of this overlay")
+    # One trust root: every mounted leaf signed by the same CA Issuer, so that the ca.crt in each
+    # Secret (cert-manager writes the issuing CA there) is the CA every peer's certificate chains to.
+    roots = {}
+    for sec in sorted(tls_mounted & set(by_secret)):
+        c = cm_certs[by_secret[sec]]
+        issuer = cm_issuers.get(issuer_of(c), {})
+        if "ca" not in issuer.get("spec", {}):
+            err(("Certificate", by_secret[sec]), f"issued by {issuer_of(c)[0]}/{issuer_of(c)[1]}, which is no CA "
+                                                 "issuer: ca.crt would be the certificate itself, trusted by no peer")
+        roots[sec] = issuer_of(c)
+    if len(set(roots.values())) > 1:
+        err(("TLS", "certificates"), f"the mounted certificates come from different issuers: {roots}")
+
+    def usages(sec):
+        return set(cm_certs[by_secret[sec]].get("spec", {}).get("usages") or ["digital signature", "key encipherment"])
+
+    for (wk, wn), sec in cert_secrets.items():
+        if sec in by_secret and "server auth" not in usages(sec):
+            err(("Certificate", by_secret[sec]), f"serves {wk}/{wn} but has no usage 'server auth'")
+    if mtls:
+        for cobj, sec in client_cert_secrets:
+            if sec in by_secret and "client auth" not in usages(sec):
+                err(("Certificate", by_secret[sec]), f"is {cobj[1]}'s client certificate but has no usage 'client auth'")
+    for cobj, url, host, svc_name, sts_name in dialled:
+        if urlsplit(url).scheme != "https":
+            continue
+        if sts_name is not None:
+            targets = [("StatefulSet", sts_name)]
+        else:
+            sel = services.get(svc_name, {}).get("spec", {}).get("selector", {})
+            targets = [(k, n) for k, n, w in workloads
+                       if sel and all(w["spec"]["template"].get("metadata", {}).get("labels", {}).get(a) == b
+                                      for a, b in sel.items())]
+        for t in targets:
+            sec = cert_secrets.get(t)
+            if sec not in by_secret:
+                continue
+            spec_ = cm_certs[by_secret[sec]]["spec"]
+            if not san_covers(spec_.get("dnsNames", []) + spec_.get("ipAddresses", []), host):
+                err(("Certificate", by_secret[sec]), f"dnsNames {spec_.get('dnsNames', [])} do not cover {host}, "
+                                                     f"which {cobj[1]} dials (--{url})")
 
     # 4. Services select pods and name their ports.
     for sname, s in services.items():
@@ -505,10 +680,44 @@ def check(label, path):
     return errors, len(docs), summary
 
 
+def self_test_cert_manager(label, docs):
+    """Each cert-manager check must fire on the rendered overlay broken in its way, or its pass
+    means nothing: (change, the error it must produce)."""
+    import copy
+
+    def cert(ds, name):
+        return next(d for d in ds if d.get("kind") == "Certificate" and d["metadata"]["name"] == name)["spec"]
+
+    def drop_cert(ds, name):
+        ds[:] = [d for d in ds if not (d.get("kind") == "Certificate" and d["metadata"]["name"] == name)]
+
+    cases = [
+        (lambda ds: cert(ds, "acrnav-tls-replay")["dnsNames"].remove("acrnav-replay-0.acrnav-replay"),
+         "do not cover acrnav-replay-0.acrnav-replay"),
+        (lambda ds: cert(ds, "acrnav-tls-learner").update(dnsName=["acrnav-learner"]), "unknown field 'dnsName'"),
+        (lambda ds: cert(ds, "acrnav-tls-actor")["usages"].remove("client auth"), "no usage 'client auth'"),
+        (lambda ds: cert(ds, "acrnav-tls-replay")["usages"].remove("server auth"), "no usage 'server auth'"),
+        (lambda ds: cert(ds, "acrnav-tls-learner")["issuerRef"].update(name="acrnav-selfsigned"), "no CA issuer"),
+        (lambda ds: cert(ds, "acrnav-ca").pop("isCA"), "which is not isCA"),
+        (lambda ds: drop_cert(ds, "acrnav-tls-learner"), "written by no cert-manager Certificate"),
+    ]
+    for change, want in cases:
+        broken = copy.deepcopy(docs)
+        change(broken)
+        errors, _, _ = check(label, broken)
+        if not any(want in e for e in errors):
+            raise SystemExit(f"validate-deploy: FAIL self-test: {label} broken to expect {want!r} passed the "
+                             f"cert-manager checks (errors: {errors})")
+    return len(cases)
+
+
 self_test()
 passed = failed = 0
 for label, path in TARGETS:
-    errors, n, summary = check(label, path)
+    docs = load(path)
+    errors, n, summary = check(label, docs)
+    if label in REQUIRE_CERT_MANAGER and not errors:
+        summary += f"; {self_test_cert_manager(label, docs)} broken copies each refused"
     if errors:
         failed += 1
         for e in errors:

@@ -1,7 +1,8 @@
 # TLS (rustls) on every gRPC endpoint of replay-server, learner and actor-workers, with a
 # certificate per component, so that no pod holds another component's private key. Included by
-# ../../overlays/example (the default) and ../../overlays/example-mtls. Create the three Secrets
-# in the namespace first:
+# ../../overlays/example (the default), ../../overlays/example-mtls and
+# ../../overlays/example-cert-manager (where cert-manager writes the Secrets). Otherwise create
+# the three Secrets in the namespace first:
 #
 #   deploy/make-tls-secrets.sh acrnav          # acrnav certs + kubectl create secret, per component
 #
@@ -11,8 +12,8 @@
 # and the CA every component trusts. The servers get --tls-cert/--tls-key, the clients (learner,
 # actors) --tls-ca, and the addresses turn https://. The kubelet probes stay on the plaintext
 # health-only port 8081 (--health-listen): native gRPC probes cannot speak TLS. A certificate
-# manager (cert-manager's Certificate objects writing the same three keys) can replace the
-# script; the Secret names are the contract.
+# manager writing the same three keys can replace the script (the Secret names are the
+# contract): ../cert-manager does it with cert-manager's Certificates.
 #
 # The `test` operations pin the argument positions of the base: if the base's args move, the
 # render fails here instead of silently producing a half-TLS deployment.
