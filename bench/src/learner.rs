@@ -106,6 +106,9 @@ struct Measurement {
     algo: &'static str,
     updates_per_s: f64,
     updates: u64,
+    /// Ours only: the part of an update spent sampling the batch and making its tensors (what a
+    /// prefetching sampler thread could overlap with the update), ms.
+    sample_ms: Option<f64>,
     threads: i64,
     loadavg_before: Option<[f64; 3]>,
 }
@@ -124,8 +127,16 @@ fn libtorch_version() -> String {
         .map_or_else(|| "unknown".to_owned(), |s| s.trim().to_owned())
 }
 
-/// Our update: `seconds` of updates on random transitions; updates per second.
-fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<(f64, u64)> {
+/// What one measurement of our update found.
+struct RustRate {
+    updates_per_s: f64,
+    updates: u64,
+    /// Mean time per update in `sample_into` and `TensorBatch::from_slices`, ms.
+    sample_ms: f64,
+}
+
+/// Our update: `seconds` of updates on random transitions.
+fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<RustRate> {
     let layout = cfg.layout();
     let mut agent = Agent::new(cfg.algo, cfg.agent.clone(), layout, 0)?;
     let d = layout.obs_dim();
@@ -148,7 +159,9 @@ fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<(f64, u64)> {
         truncated: &trunc,
     })?;
     let mut batch = acrnav_replay::Batch::new(cfg.agent.batch_size, d, a);
-    let mut one = |agent: &mut Agent| -> Result<()> {
+    // One update; returns the time spent sampling.
+    let mut one = |agent: &mut Agent| -> Result<std::time::Duration> {
+        let t0 = Instant::now();
         replay.sample_into(&mut batch, &mut rng)?;
         let tb = TensorBatch::from_slices(
             &batch.obs,
@@ -158,21 +171,27 @@ fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<(f64, u64)> {
             &batch.terminated,
             d,
         )?;
+        let sampled = t0.elapsed();
         agent.update(&tb);
-        Ok(())
+        Ok(sampled)
     };
     for _ in 0..WARMUP_UPDATES {
         one(&mut agent)?;
     }
+    let mut sampling = std::time::Duration::ZERO;
     let start = Instant::now();
     let mut count = 0u64;
     while start.elapsed().as_secs_f64() < seconds {
         for _ in 0..10 {
-            one(&mut agent)?;
+            sampling += one(&mut agent)?;
         }
         count += 10;
     }
-    Ok((count as f64 / start.elapsed().as_secs_f64(), count))
+    Ok(RustRate {
+        updates_per_s: count as f64 / start.elapsed().as_secs_f64(),
+        updates: count,
+        sample_ms: sampling.as_secs_f64() * 1000.0 / count.max(1) as f64,
+    })
 }
 
 /// The ceiling the update's matrix products could reach here: `seconds` of libtorch matrix
@@ -387,14 +406,18 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
         for cfg in &configs {
             let algo = cfg.algo.display();
             let load = loadavg();
-            let (rate, updates) = measure_rust(cfg, args.seconds)?;
-            println!("round {round} {RUST} {algo}: {rate:.1} updates/s");
+            let r = measure_rust(cfg, args.seconds)?;
+            println!(
+                "round {round} {RUST} {algo}: {:.1} updates/s, {:.3} ms/update sampling",
+                r.updates_per_s, r.sample_ms
+            );
             all.push(Measurement {
                 round,
                 implementation: RUST.into(),
                 algo,
-                updates_per_s: rate,
-                updates,
+                updates_per_s: r.updates_per_s,
+                updates: r.updates,
+                sample_ms: Some(r.sample_ms),
                 threads: i64::from(tch::get_num_threads()),
                 loadavg_before: load,
             });
@@ -416,6 +439,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
                     algo,
                     updates_per_s: r.updates_per_s,
                     updates: r.updates,
+                    sample_ms: None,
                     threads: r.threads,
                     loadavg_before: load,
                 });
@@ -521,9 +545,9 @@ fn report(
     )?;
     writeln!(
         md,
-        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | matmul GFLOP/s |"
+        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | of which sampling, ms | matmul GFLOP/s |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
     let gflop = matmul_flops(cfg) / 1e9;
     let mut keys: Vec<(String, &str)> = Vec::new();
     for m in all {
@@ -543,9 +567,19 @@ fn report(
     for (imp, algo) in &keys {
         let mut r: Vec<f64> = rates(imp, algo).iter().map(|x| x.1).collect();
         let med = median(&mut r);
+        let mut sample: Vec<f64> = all
+            .iter()
+            .filter(|m| m.implementation == *imp && m.algo == *algo)
+            .filter_map(|m| m.sample_ms)
+            .collect();
+        let sample = if sample.is_empty() {
+            "-".to_owned()
+        } else {
+            format!("{:.3}", median(&mut sample))
+        };
         writeln!(
             md,
-            "| {imp} | {algo} | {med:.1} | {:.1}-{:.1} | {:.2} | {:.1} |",
+            "| {imp} | {algo} | {med:.1} | {:.1}-{:.1} | {:.2} | {sample} | {:.1} |",
             r[0],
             r[r.len() - 1],
             1000.0 / med,
@@ -556,7 +590,7 @@ fn report(
     let h = cfg.agent.hidden.iter().copied().max().unwrap_or(256);
     writeln!(
         md,
-        "\nCeiling: libtorch multiplies a {b}x{h} by a {h}x{h} matrix (the update's largest product) at {matmul_gflops:.1} GFLOP/s with {} thread(s) here; an update's matrix products at that rate would take {:.2} ms. The rest of an update's time is its smaller products, element-wise work, the optimiser, sampling and dispatch.",
+        "\nCeiling: libtorch multiplies a {b}x{h} by a {h}x{h} matrix (the update's largest product) at {matmul_gflops:.1} GFLOP/s with {} thread(s) here; an update's matrix products at that rate would take {:.2} ms. The rest of an update's time is its smaller products, element-wise work, the optimiser, sampling and dispatch. Sampling (the replay gather and the batch's tensors, our column 'of which sampling') is what a prefetching sampler thread could overlap with the update, at most.",
         tch::get_num_threads(),
         matmul_flops(cfg) / (matmul_gflops * 1e9) * 1e3,
     )?;
