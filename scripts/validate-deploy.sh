@@ -201,6 +201,9 @@ def cert_manager_schema(d):
     pk = spec.get("privateKey") or {}
     if pk.get("algorithm", "RSA") not in ("RSA", "ECDSA", "Ed25519"):
         out.append(f"spec.privateKey.algorithm {pk['algorithm']!r}")
+    if pk.get("algorithm") == "ECDSA" and pk.get("size", 256) not in (256, 384):
+        # cert-manager also issues P-521, which rustls with *ring* (the servers' TLS) cannot sign with.
+        out.append(f"spec.privateKey.size {pk['size']}: the servers' TLS (rustls, ring) signs with ECDSA P-256 or P-384 only")
     if pk.get("encoding", "PKCS1") not in ("PKCS1", "PKCS8"):
         out.append(f"spec.privateKey.encoding {pk['encoding']!r}")
     if pk.get("rotationPolicy", "Always") not in ("Always", "Never"):
@@ -699,6 +702,7 @@ def self_test_cert_manager(label, docs):
         (lambda ds: cert(ds, "acrnav-tls-replay")["usages"].remove("server auth"), "no usage 'server auth'"),
         (lambda ds: cert(ds, "acrnav-tls-learner")["issuerRef"].update(name="acrnav-selfsigned"), "no CA issuer"),
         (lambda ds: cert(ds, "acrnav-ca").pop("isCA"), "which is not isCA"),
+        (lambda ds: cert(ds, "acrnav-tls-actor")["privateKey"].update(size=521), "P-256 or P-384 only"),
         (lambda ds: drop_cert(ds, "acrnav-tls-learner"), "written by no cert-manager Certificate"),
     ]
     for change, want in cases:

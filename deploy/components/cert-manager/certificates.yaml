@@ -2,7 +2,7 @@
 # deploy/make-tls-secrets.sh: a self-signed root writes the CA (Secret acrnav-ca, whose key stays
 # in that Secret: no pod mounts it), an Issuer signs with it, and one Certificate per component
 # writes Secret acrnav-tls-<component> with the keys tls.crt, tls.key and ca.crt that
-# ../tls mounts. The same shape as make-tls-secrets.sh: ECDSA P-256 keys in PKCS#8, a server
+# ../tls mounts. The same shape as make-tls-secrets.sh: ECDSA P-384 keys in PKCS#8, a server
 # and client certificate per component (mutual TLS uses the same files), a client-only
 # certificate for the operator (`acrnav status`: kubectl get secret acrnav-tls-operator).
 #
@@ -31,7 +31,7 @@ spec:
   duration: 87600h # 10 years; the leaves below renew long before it ends
   privateKey:
     algorithm: ECDSA
-    size: 256
+    size: 384
     encoding: PKCS8
     rotationPolicy: Always
   issuerRef:
@@ -63,7 +63,7 @@ spec:
   usages: [digital signature, server auth, client auth]
   duration: 2160h # 90 days
   renewBefore: 360h # 15 days
-  privateKey: {algorithm: ECDSA, size: 256, encoding: PKCS8, rotationPolicy: Always}
+  privateKey: {algorithm: ECDSA, size: 384, encoding: PKCS8, rotationPolicy: Always}
   issuerRef: {name: acrnav-ca, kind: Issuer, group: cert-manager.io}
 ---
 apiVersion: cert-manager.io/v1
@@ -80,7 +80,7 @@ spec:
   usages: [digital signature, server auth, client auth]
   duration: 2160h
   renewBefore: 360h
-  privateKey: {algorithm: ECDSA, size: 256, encoding: PKCS8, rotationPolicy: Always}
+  privateKey: {algorithm: ECDSA, size: 384, encoding: PKCS8, rotationPolicy: Always}
   issuerRef: {name: acrnav-ca, kind: Issuer, group: cert-manager.io}
 ---
 apiVersion: cert-manager.io/v1
@@ -97,7 +97,7 @@ spec:
   usages: [digital signature, server auth, client auth]
   duration: 2160h
   renewBefore: 360h
-  privateKey: {algorithm: ECDSA, size: 256, encoding: PKCS8, rotationPolicy: Always}
+  privateKey: {algorithm: ECDSA, size: 384, encoding: PKCS8, rotationPolicy: Always}
   issuerRef: {name: acrnav-ca, kind: Issuer, group: cert-manager.io}
 ---
 apiVersion: cert-manager.io/v1
@@ -112,5 +112,5 @@ spec:
   usages: [digital signature, client auth]
   duration: 2160h
   renewBefore: 360h
-  privateKey: {algorithm: ECDSA, size: 256, encoding: PKCS8, rotationPolicy: Always}
+  privateKey: {algorithm: ECDSA, size: 384, encoding: PKCS8, rotationPolicy: Always}
   issuerRef: {name: acrnav-ca, kind: Issuer, group: cert-manager.io}
