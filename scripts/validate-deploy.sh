@@ -614,6 +614,8 @@ def check(label, docs):
     if len(set(roots.values())) > 1:
         err(("TLS", "certificates"), f"the mounted certificates come from different issuers: {roots}")
 
+    # cert-manager's default usages (digital signature, key encipherment) name no extended key
+    # usage; the checks below ask for explicit server and client auth, as `acrnav certs` writes them.
     def usages(sec):
         return set(cm_certs[by_secret[sec]].get("spec", {}).get("usages") or ["digital signature", "key encipherment"])
 
