@@ -134,6 +134,22 @@ RUNS=(
   "ablations/nstep3-s0 configs/ablations/nav-nstep3.toml acr-td3 0 ACR-TD3 n-step-3"
   "ablations/nstep3-s1 configs/ablations/nav-nstep3.toml acr-td3 1 ACR-TD3 n-step-3"
   "ablations/nstep3-s2 configs/ablations/nav-nstep3.toml acr-td3 2 ACR-TD3 n-step-3"
+  # Round 14 (results/navigation.md, Next 1): the baselines at the budget round 13 adopted,
+  # 1.2M environment steps, 3 seeds each, before the headline moves; stated before their runs.
+  "ablations/budget-1200k-td3-s0 configs/ablations/nav-budget-1200k.toml td3 0 TD3 budget-1200k"
+  "ablations/budget-1200k-td3-s1 configs/ablations/nav-budget-1200k.toml td3 1 TD3 budget-1200k"
+  "ablations/budget-1200k-td3-s2 configs/ablations/nav-budget-1200k.toml td3 2 TD3 budget-1200k"
+  "ablations/budget-1200k-sac-s0 configs/ablations/nav-budget-1200k.toml sac 0 SAC budget-1200k"
+  "ablations/budget-1200k-sac-s1 configs/ablations/nav-budget-1200k.toml sac 1 SAC budget-1200k"
+  "ablations/budget-1200k-sac-s2 configs/ablations/nav-budget-1200k.toml sac 2 SAC budget-1200k"
+  "ablations/budget-1200k-ddpg-s0 configs/ablations/nav-budget-1200k.toml ddpg 0 DDPG budget-1200k"
+  "ablations/budget-1200k-ddpg-s1 configs/ablations/nav-budget-1200k.toml ddpg 1 DDPG budget-1200k"
+  "ablations/budget-1200k-ddpg-s2 configs/ablations/nav-budget-1200k.toml ddpg 2 DDPG budget-1200k"
+  # Round 14 (Next 2): updates or data, updates_per_step 0.5 at 600k, 3 seeds; stated before
+  # their runs.
+  "ablations/utd05-s0 configs/ablations/nav-utd05.toml acr-td3 0 ACR-TD3 updates-0.5"
+  "ablations/utd05-s1 configs/ablations/nav-utd05.toml acr-td3 1 ACR-TD3 updates-0.5"
+  "ablations/utd05-s2 configs/ablations/nav-utd05.toml acr-td3 2 ACR-TD3 updates-0.5"
 )
 
 one() { # archive name, config, algo, seed, label...
@@ -224,13 +240,14 @@ case "${1:-}" in
       --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
       $r/nav/*/eval/val $r/paper/*/eval/val
     "$bin" report --kind ablations --out results \
-      --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/ablations/nav-budget-1200k.toml (1.2M environment steps, the one label not at 600k); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); n-step-3 = configs/ablations/nav-nstep3.toml (three-step returns); TD3 = all three ACR terms off. See results/navigation.md." \
+      --note "Each label is one recipe, at equal budget (600k environment steps). ACR-TD3 = configs/nav.toml (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/ablations/nav-budget-1200k.toml (1.2M environment steps, the one budget not at 600k; adopted in round 13, and TD3/SAC/DDPG budget-1200k the baselines at it); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); n-step-3 = configs/ablations/nav-nstep3.toml (three-step returns); updates-0.5 = configs/ablations/nav-utd05.toml (0.5 updates per environment step instead of 0.25); TD3 = all three ACR terms off. See results/navigation.md." \
       $r/nav/*acr-td3*/eval/val $r/nav/td3-*/eval/val $r/ablations/*/eval/val
     "$bin" report --kind validation --out results/val-cross \
       --note "val-cross (scenarios/validation/val-cross.toml, round 9): the test worlds' failure kind in its own layout, goals by the test worlds' rule; tuning only. Every archived recipe, each label its seeds." \
       $r/nav/*/eval/val-cross $r/ablations/*/eval/val-cross
     python3 scripts/val-predictivity.py "$r" > results/val-predictivity.md
     python3 scripts/val-seven.py "$r" > results/val-seven.md
+    python3 scripts/val-curves.py "$r" > results/val-curves.md
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
