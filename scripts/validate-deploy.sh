@@ -323,9 +323,17 @@ def check(label, docs):
     if svc and svc["spec"].get("clusterIP") != "None":
         err(("Service", "acrnav-replay"), "must be headless (clusterIP: None)")
     configmaps = {n: d for (k, n), d in objs.items() if k == "ConfigMap"}
-    secrets = {n for (k, n) in objs if k == "Secret"} | \
-        {d["spec"]["secretName"] for (k, _), d in objs.items()
-         if k == "Certificate" and d.get("apiVersion") == CM_API and (d.get("spec") or {}).get("secretName")}
+    # cert-manager's Certificates, and the Secret each writes (a Secret the pods may mount).
+    cm_certs = {n: d for (k, n), d in objs.items() if k == "Certificate" and d.get("apiVersion") == CM_API}
+    cm_issuers = {(k, n): d for (k, n), d in objs.items() if k in ("Issuer", "ClusterIssuer")
+                  and d.get("apiVersion") == CM_API}
+    by_secret = {}
+    for cname, c in cm_certs.items():
+        sec = c.get("spec", {}).get("secretName")
+        if sec in by_secret:
+            err(("Certificate", cname), f"writes Secret {sec}, as Certificate {by_secret[sec]} does")
+        by_secret[sec] = cname
+    secrets = {n for (k, n) in objs if k == "Secret"} | set(by_secret)
     external = EXTERNAL_SECRETS | EXTERNAL_SECRETS_BY_TARGET.get(label, set())
     train = [(n, d) for n, d in configmaps.items() if "train.toml" in d.get("data", {})]
     if not train:
@@ -566,15 +574,6 @@ def check(label, docs):
 
     # 3c. cert-manager: the Certificates write the TLS Secrets the pods mount, signed by one CA,
     # for the names the clients dial and the uses the deployment needs.
-    cm_certs = {n: d for (k, n), d in objs.items() if k == "Certificate" and d.get("apiVersion") == CM_API}
-    cm_issuers = {(k, n): d for (k, n), d in objs.items() if k in ("Issuer", "ClusterIssuer")
-                  and d.get("apiVersion") == CM_API}
-    by_secret = {}
-    for cname, c in cm_certs.items():
-        sec = c.get("spec", {}).get("secretName")
-        if sec in by_secret:
-            err(("Certificate", cname), f"writes Secret {sec}, as Certificate {by_secret[sec]} does")
-        by_secret[sec] = cname
 
     def issuer_of(c):
         ref = c.get("spec", {}).get("issuerRef") or {}
