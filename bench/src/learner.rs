@@ -7,8 +7,9 @@
 //! child process) is handed the same values, so both compute the same update: twin critics, the
 //! same ACR terms in the same form (predictive eq. 5 included), Adam with PyTorch's defaults.
 //!
-//! With `--python`, each round measures per algorithm our update in this process and then PyTorch
-//! in every `--python-modes` mode, one after the other; medians and ranges over the rounds are
+//! Each round measures per algorithm our update in this process at every `--precisions` setting
+//! of `agent.matmul`, then, with `--python`, PyTorch in every `--python-modes` mode, one after the
+//! other; medians and ranges over the rounds are
 //! reported, with the load average before each measurement, thread counts and library versions.
 //!
 //! Layout: [`LearnerBenchArgs`] (flags), [`run_learner`] (rounds, report), `measure_rust`,
@@ -19,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use acrnav_learner::config::ObstacleForm;
+use acrnav_learner::config::{MatmulPrecision, ObstacleForm};
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, Algo, TensorBatch};
 use acrnav_sim::ACT_DIM;
@@ -74,6 +75,10 @@ pub struct LearnerBenchArgs {
     /// libtorch intra-op threads, both sides (training runs use 1).
     #[arg(long, default_value_t = 1)]
     pub threads: i32,
+    /// Precisions of our update's matrix products to measure (`agent.matmul`), each in every
+    /// round; the config's own setting is overridden.
+    #[arg(long, value_delimiter = ',', default_value = "f32,bf16")]
+    pub precisions: Vec<MatmulPrecision>,
     /// Also measure PyTorch (bench/python/td3_update_bench.py as a child process) in each round.
     #[arg(long)]
     pub python: bool,
@@ -369,6 +374,14 @@ fn median(xs: &mut [f64]) -> f64 {
 
 const RUST: &str = "Rust + tch (acrnav)";
 
+/// Our implementation's name at precision `p`: [`RUST`] for fp32, as in earlier reports.
+fn rust_name(p: MatmulPrecision) -> String {
+    match p {
+        MatmulPrecision::F32 => RUST.to_owned(),
+        MatmulPrecision::Bf16 => format!("{RUST}, {}", p.name()),
+    }
+}
+
 fn py_name(mode: PyMode) -> String {
     format!("PyTorch Python, {}", mode.name())
 }
@@ -405,22 +418,27 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     for round in 1..=args.rounds {
         for cfg in &configs {
             let algo = cfg.algo.display();
-            let load = loadavg();
-            let r = measure_rust(cfg, args.seconds)?;
-            println!(
-                "round {round} {RUST} {algo}: {:.1} updates/s, {:.3} ms/update sampling",
-                r.updates_per_s, r.sample_ms
-            );
-            all.push(Measurement {
-                round,
-                implementation: RUST.into(),
-                algo,
-                updates_per_s: r.updates_per_s,
-                updates: r.updates,
-                sample_ms: Some(r.sample_ms),
-                threads: i64::from(tch::get_num_threads()),
-                loadavg_before: load,
-            });
+            for &p in &args.precisions {
+                let mut at = cfg.clone();
+                at.agent.matmul = p;
+                let name = rust_name(p);
+                let load = loadavg();
+                let r = measure_rust(&at, args.seconds)?;
+                println!(
+                    "round {round} {name} {algo}: {:.1} updates/s, {:.3} ms/update sampling",
+                    r.updates_per_s, r.sample_ms
+                );
+                all.push(Measurement {
+                    round,
+                    implementation: name,
+                    algo,
+                    updates_per_s: r.updates_per_s,
+                    updates: r.updates,
+                    sample_ms: Some(r.sample_ms),
+                    threads: i64::from(tch::get_num_threads()),
+                    loadavg_before: load,
+                });
+            }
             if !args.python {
                 continue;
             }
@@ -594,18 +612,29 @@ fn report(
         tch::get_num_threads(),
         matmul_flops(cfg) / (matmul_gflops * 1e9) * 1e3,
     )?;
-    if keys.iter().any(|(i, _)| i != RUST) {
+    let is_ours = |imp: &str| imp.starts_with(RUST);
+    let pairs: Vec<(&str, &str, &str)> = keys
+        .iter()
+        .filter(|(o, _)| is_ours(o))
+        .flat_map(|(ours, algo)| {
+            keys.iter()
+                // Ours against every other implementation, and bf16 against our fp32.
+                .filter(move |(t, a)| a == algo && t != ours && (!is_ours(t) || t == RUST))
+                .map(move |(theirs, _)| (ours.as_str(), theirs.as_str(), *algo))
+        })
+        .collect();
+    if !pairs.is_empty() {
         writeln!(
             md,
-            "\nRatio Rust / PyTorch: ratio of the medians, and the range of the per-round ratios (each round's two measurements were made one after the other).\n"
+            "\nRatios: ratio of the medians, and the range of the per-round ratios (each round's measurements were made one after the other).\n"
         )?;
         writeln!(
             md,
-            "| algorithm | against | ratio (medians) | per-round range |"
+            "| algorithm | ours | against | ratio (medians) | per-round range |"
         )?;
-        writeln!(md, "|---|---|---|---|")?;
-        for (imp, algo) in keys.iter().filter(|(i, _)| i != RUST) {
-            let ours = rates(RUST, algo);
+        writeln!(md, "|---|---|---|---|---|")?;
+        for (us, imp, algo) in pairs {
+            let ours = rates(us, algo);
             let theirs = rates(imp, algo);
             let mut o: Vec<f64> = ours.iter().map(|x| x.1).collect();
             let mut t: Vec<f64> = theirs.iter().map(|x| x.1).collect();
@@ -620,7 +649,7 @@ fn report(
             per_round.sort_by(f64::total_cmp);
             writeln!(
                 md,
-                "| {algo} | {imp} | **{:.2}x** | {:.2}-{:.2}x |",
+                "| {algo} | {us} | {imp} | **{:.2}x** | {:.2}-{:.2}x |",
                 median(&mut o) / median(&mut t),
                 per_round[0],
                 per_round[per_round.len() - 1]

@@ -203,12 +203,13 @@ impl Agent {
         let act = ACT_DIM as i64;
         let h = cfg.hidden.clone();
         let members = if algo == Algo::Ddpg { 1 } else { 2 };
-        let critics = Critics::new(members, obs_dim, &h, act);
-        let target_critics = Critics::new(members, obs_dim, &h, act);
+        let p = cfg.matmul;
+        let critics = Critics::new(members, obs_dim, &h, act).with_precision(p);
+        let target_critics = Critics::new(members, obs_dim, &h, act).with_precision(p);
         target_critics.copy_from(&critics);
         let critic_params = vec![("critics".to_owned(), critics.flat().shallow_clone())];
         let (policy, actor_flat) = if algo == Algo::Sac {
-            let actor = GaussianActor::new(obs_dim, &h, act);
+            let actor = GaussianActor::new(obs_dim, &h, act).with_precision(p);
             let flat = actor.mlp.flat().shallow_clone();
             let log_alpha =
                 Tensor::from_slice(&[cfg.sac.init_alpha.ln() as f32]).set_requires_grad(true);
@@ -227,8 +228,8 @@ impl Agent {
                 flat,
             )
         } else {
-            let actor = Actor::new(obs_dim, &h, act);
-            let target = Actor::new(obs_dim, &h, act);
+            let actor = Actor::new(obs_dim, &h, act).with_precision(p);
+            let target = Actor::new(obs_dim, &h, act).with_precision(p);
             target.mlp.copy_from(&actor.mlp);
             let flat = actor.mlp.flat().shallow_clone();
             (Policy::Deterministic { actor, target }, flat)
@@ -340,12 +341,18 @@ impl Agent {
         obs: &[f32],
         eps: Option<&[f32]>,
     ) -> Result<Vec<f32>, LearnerError> {
-        let actor = match &self.policy {
-            Policy::Deterministic { actor, .. } => ActorRef::Deterministic(actor),
-            Policy::Gaussian { actor, .. } => ActorRef::Gaussian(actor),
-        };
-        let std = self.cfg.exploration_noise as f32;
-        crate::policy::act(actor, &self.layout, obs, eps.map(|e| (e, std)))
+        // Acting is fp32 whatever `agent.matmul` says, as a loaded policy acts.
+        let noise = eps.map(|e| (e, self.cfg.exploration_noise as f32));
+        match &self.policy {
+            Policy::Deterministic { actor, .. } => {
+                let actor = actor.fp32_view();
+                crate::policy::act(ActorRef::Deterministic(&actor), &self.layout, obs, noise)
+            }
+            Policy::Gaussian { actor, .. } => {
+                let actor = actor.fp32_view();
+                crate::policy::act(ActorRef::Gaussian(&actor), &self.layout, obs, noise)
+            }
+        }
     }
 
     /// One gradient update on `batch`.

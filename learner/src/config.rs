@@ -69,6 +69,44 @@ pub enum ObstacleForm {
     Predictive,
 }
 
+/// Element type of the learner's matrix products (`agent.matmul`).
+///
+/// Weights, gradients and Adam's state stay fp32 either way ("master weights"); `bf16` casts the
+/// inputs and weights of every hidden layer's product to bfloat16 and back, as
+/// `torch.autocast("cpu", bfloat16)` does for linear layers. The output layer of every network
+/// stays fp32: a bf16 Q value carries 8 significant bits (steps of 0.125 at Q = 20 under reward
+/// scale 0.01), as coarse as one step's reward, which would put quantisation noise into every TD
+/// target. Acting and evaluation always run fp32. On CPUs without bf16 instructions (AVX512-BF16
+/// or AMX) libtorch emulates bf16 and it is slower than fp32, hence the fp32 default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MatmulPrecision {
+    /// fp32 products (the default).
+    F32,
+    /// bfloat16 products in the hidden layers, fp32 master weights and output layers.
+    Bf16,
+}
+
+impl MatmulPrecision {
+    /// The name in configs and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            MatmulPrecision::F32 => "f32",
+            MatmulPrecision::Bf16 => "bf16",
+        }
+    }
+}
+
+impl std::str::FromStr for MatmulPrecision {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [MatmulPrecision::F32, MatmulPrecision::Bf16]
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown matmul precision `{s}`; expected f32 or bf16"))
+    }
+}
+
 /// The action-constrained regularisation (paper equations 3-6). A coefficient of 0 switches its term off.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -164,6 +202,8 @@ pub struct AgentConfig {
     pub target_noise_clip: f64,
     /// Deterministic algorithms: std of Gaussian exploration noise, in tanh units (0.1, as TD3).
     pub exploration_noise: f64,
+    /// Element type of the learner's matrix products (see [`MatmulPrecision`]; fp32 by default).
+    pub matmul: MatmulPrecision,
     /// ACR-TD3's regularisation.
     pub acr: AcrConfig,
     /// SAC's temperature.
@@ -185,6 +225,7 @@ impl Default for AgentConfig {
             target_noise: 0.2,
             target_noise_clip: 0.5,
             exploration_noise: 0.1,
+            matmul: MatmulPrecision::F32,
             acr: AcrConfig::default(),
             sac: SacConfig::default(),
         }

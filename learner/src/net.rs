@@ -7,8 +7,37 @@
 //! contiguous gradient, so Adam, zeroing and the soft target update are a handful of tensor ops
 //! per network instead of a handful per layer: on small networks on a CPU those per-tensor ops
 //! cost about as much as the matrix products.
+//!
+//! Each network computes its hidden layers' products in a compute kind (fp32, or bfloat16 under
+//! `agent.matmul = "bf16"`, see [`MatmulPrecision`]) and its output layer in fp32; the flat
+//! parameters are fp32 whatever the compute kind.
 
 use tch::{Device, Kind, Tensor};
+
+use crate::config::MatmulPrecision;
+
+/// The tensor kind of a precision's products.
+fn compute_kind(p: MatmulPrecision) -> Kind {
+    match p {
+        MatmulPrecision::F32 => Kind::Float,
+        MatmulPrecision::Bf16 => Kind::BFloat16,
+    }
+}
+
+/// `t` in `kind`: the tensor itself when it already is (no copy on the fp32 path), else a
+/// differentiable cast.
+fn as_kind(t: &Tensor, kind: Kind) -> Tensor {
+    if t.kind() == kind {
+        t.shallow_clone()
+    } else {
+        t.to_kind(kind)
+    }
+}
+
+/// The kind layer `k` of `n` computes in: `compute` for hidden layers, fp32 for the output layer.
+fn layer_kind(k: usize, n: usize, compute: Kind) -> Kind {
+    if k + 1 == n { Kind::Float } else { compute }
+}
 
 #[derive(Debug, Clone, Copy)]
 struct Layer {
@@ -23,6 +52,8 @@ struct Layer {
 pub struct Mlp {
     flat: Tensor,
     layers: Vec<Layer>,
+    /// Kind of the hidden layers' products.
+    compute: Kind,
 }
 
 impl Mlp {
@@ -60,6 +91,23 @@ impl Mlp {
         Self {
             flat: flat.set_requires_grad(true),
             layers,
+            compute: Kind::Float,
+        }
+    }
+
+    /// The same network computing its hidden layers' products in `p`.
+    #[must_use]
+    pub fn with_precision(mut self, p: MatmulPrecision) -> Self {
+        self.compute = compute_kind(p);
+        self
+    }
+
+    /// The same parameters (shared storage, not copied) computing in fp32: how the agent acts.
+    pub fn fp32_view(&self) -> Self {
+        Self {
+            flat: self.flat.shallow_clone(),
+            layers: self.layers.clone(),
+            compute: Kind::Float,
         }
     }
 
@@ -83,15 +131,21 @@ impl Mlp {
         self.flat.narrow(0, l.bias_offset, l.output)
     }
 
-    /// Forward pass.
+    /// Forward pass; the output is fp32.
     pub fn forward(&self, xs: &Tensor) -> Tensor {
+        let n = self.layers.len();
         let mut x = xs.shallow_clone();
         for (k, l) in self.layers.iter().enumerate() {
             if k > 0 {
                 x = x.relu();
             }
-            x = x.linear(&self.weight(l), Some(self.bias(l)));
+            let kind = layer_kind(k, n, self.compute);
+            x = as_kind(&x, kind).linear(
+                &as_kind(&self.weight(l), kind),
+                Some(as_kind(&self.bias(l), kind)),
+            );
         }
+        debug_assert_eq!(x.kind(), Kind::Float);
         x
     }
 
@@ -158,6 +212,21 @@ impl Actor {
         }
     }
 
+    /// The same actor computing its hidden layers' products in `p`.
+    #[must_use]
+    pub fn with_precision(self, p: MatmulPrecision) -> Self {
+        Self {
+            mlp: self.mlp.with_precision(p),
+        }
+    }
+
+    /// The same actor (shared parameters) computing in fp32.
+    pub fn fp32_view(&self) -> Self {
+        Self {
+            mlp: self.mlp.fp32_view(),
+        }
+    }
+
     /// Actions in [-1, 1].
     pub fn forward(&self, obs: &Tensor) -> Tensor {
         self.mlp.forward(obs).tanh()
@@ -195,6 +264,8 @@ pub struct Critics {
     members: i64,
     per_member: i64,
     layers: Vec<Layer>,
+    /// Kind of the hidden layers' products.
+    compute: Kind,
 }
 
 impl Critics {
@@ -235,7 +306,15 @@ impl Critics {
             members,
             per_member: offset,
             layers,
+            compute: Kind::Float,
         }
+    }
+
+    /// The same critics computing their hidden layers' products in `p`.
+    #[must_use]
+    pub fn with_precision(mut self, p: MatmulPrecision) -> Self {
+        self.compute = compute_kind(p);
+        self
     }
 
     /// Number of critics.
@@ -257,11 +336,12 @@ impl Critics {
         self.flat.view([self.members, self.per_member])
     }
 
-    /// Q values of every member, `[members, batch, 1]`.
+    /// Q values of every member, `[members, batch, 1]`, fp32.
     pub fn forward_all(&self, obs: &Tensor, act: &Tensor) -> Tensor {
         let x = Tensor::cat(&[obs, act], 1);
         let b = x.size()[0];
         let table = self.table();
+        let n = self.layers.len();
         let mut h = x.unsqueeze(0).expand([self.members, b, x.size()[1]], false);
         for (k, l) in self.layers.iter().enumerate() {
             if k > 0 {
@@ -273,15 +353,18 @@ impl Critics {
                 l.output,
             ]);
             let bias = table.narrow(1, l.bias_offset, l.output).unsqueeze(1);
-            h = bias.baddbmm(&h, &w, 1.0, 1.0);
+            let kind = layer_kind(k, n, self.compute);
+            h = as_kind(&bias, kind).baddbmm(&as_kind(&h, kind), &as_kind(&w, kind), 1.0, 1.0);
         }
+        debug_assert_eq!(h.kind(), Kind::Float);
         h
     }
 
-    /// Q values of member `k` alone, `[batch, 1]`.
+    /// Q values of member `k` alone, `[batch, 1]`, fp32.
     pub fn forward_member(&self, k: i64, obs: &Tensor, act: &Tensor) -> Tensor {
         let mut h = Tensor::cat(&[obs, act], 1);
         let base = k * self.per_member;
+        let n = self.layers.len();
         for (i, l) in self.layers.iter().enumerate() {
             if i > 0 {
                 h = h.relu();
@@ -291,8 +374,10 @@ impl Critics {
                 .narrow(0, base + l.weight_offset, l.input * l.output)
                 .view([l.input, l.output]);
             let bias = self.flat.narrow(0, base + l.bias_offset, l.output);
-            h = bias.addmm(&h, &w);
+            let kind = layer_kind(i, n, self.compute);
+            h = as_kind(&bias, kind).addmm(&as_kind(&h, kind), &as_kind(&w, kind));
         }
+        debug_assert_eq!(h.kind(), Kind::Float);
         h
     }
 
@@ -333,6 +418,23 @@ impl GaussianActor {
         }
     }
 
+    /// The same actor computing its hidden layers' products in `p`.
+    #[must_use]
+    pub fn with_precision(self, p: MatmulPrecision) -> Self {
+        Self {
+            mlp: self.mlp.with_precision(p),
+            act_dim: self.act_dim,
+        }
+    }
+
+    /// The same actor (shared parameters) computing in fp32.
+    pub fn fp32_view(&self) -> Self {
+        Self {
+            mlp: self.mlp.fp32_view(),
+            act_dim: self.act_dim,
+        }
+    }
+
     fn mean_log_std(&self, obs: &Tensor) -> (Tensor, Tensor) {
         let out = self.mlp.forward(obs);
         let mean = out.narrow(1, 0, self.act_dim);
@@ -361,6 +463,66 @@ impl GaussianActor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn max_abs(t: &Tensor) -> f64 {
+        t.abs().max().double_value(&[])
+    }
+
+    /// bf16 products: fp32 outputs close to fp32's, gradients reaching the fp32 flat parameters
+    /// close to fp32's, and the acting view computing exactly as an fp32 network.
+    #[test]
+    fn bf16_products_stay_close_to_fp32_and_train_fp32_weights() {
+        let bf = MatmulPrecision::Bf16;
+        tch::manual_seed(5);
+        let c32 = Critics::new(2, 44, &[256, 256], 2);
+        tch::manual_seed(5);
+        let c16 = Critics::new(2, 44, &[256, 256], 2).with_precision(bf);
+        tch::manual_seed(5);
+        let m32 = Mlp::new(44, &[256, 256], 2);
+        tch::manual_seed(5);
+        let m16 = Mlp::new(44, &[256, 256], 2).with_precision(bf);
+        let obs = Tensor::rand([64, 44], (Kind::Float, Device::Cpu));
+        let act = Tensor::rand([64, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        for (what, want, got) in [
+            (
+                "forward_all",
+                c32.forward_all(&obs, &act),
+                c16.forward_all(&obs, &act),
+            ),
+            (
+                "forward_member",
+                c32.forward_member(1, &obs, &act),
+                c16.forward_member(1, &obs, &act),
+            ),
+            ("mlp", m32.forward(&obs), m16.forward(&obs)),
+        ] {
+            assert_eq!(got.kind(), Kind::Float, "{what}: output kind");
+            let err = max_abs(&(&got - &want)) / max_abs(&want);
+            assert!(
+                err < 0.03,
+                "{what}: bf16 differs from fp32 by {err} (relative)"
+            );
+            assert!(
+                err > 0.0,
+                "{what}: bf16 computed exactly as fp32; no cast happened"
+            );
+        }
+        let grad = |c: &Critics| {
+            c.forward_all(&obs, &act).sum(Kind::Float).backward();
+            c.flat().grad()
+        };
+        let (g32, g16) = (grad(&c32), grad(&c16));
+        assert_eq!(g16.kind(), Kind::Float, "gradients land on fp32 parameters");
+        let cos = (&g32 * &g16).sum(Kind::Float).double_value(&[])
+            / (g32.norm().double_value(&[]) * g16.norm().double_value(&[]));
+        assert!(
+            cos > 0.999,
+            "bf16 gradient direction: cosine {cos} to fp32's"
+        );
+        let view = m16.fp32_view();
+        let exact = max_abs(&(view.forward(&obs) - m32.forward(&obs)));
+        assert!(exact == 0.0, "the fp32 view differs from fp32 by {exact}");
+    }
 
     #[test]
     fn batched_critics_equal_each_member_alone() {

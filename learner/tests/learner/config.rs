@@ -65,6 +65,26 @@ fn out_of_range_values_name_their_field() {
 }
 
 #[test]
+fn matmul_precision_reads_f32_and_bf16_and_refuses_others() {
+    use acrnav_learner::config::MatmulPrecision;
+    let default = parse("algo = \"acr-td3\"\n").expect("defaults");
+    assert_eq!(
+        default.agent.matmul,
+        MatmulPrecision::F32,
+        "fp32 by default"
+    );
+    let bf = parse("algo = \"acr-td3\"\n[agent]\nmatmul = \"bf16\"\n").expect("bf16");
+    assert_eq!(bf.agent.matmul, MatmulPrecision::Bf16);
+    let msg = parse("algo = \"acr-td3\"\n[agent]\nmatmul = \"fp16\"\n")
+        .expect_err("fp16 is not a precision")
+        .to_string();
+    assert!(
+        msg.contains("fp16") && msg.contains("matmul") && msg.contains("bf16"),
+        "the error names the value, the key and the choices: {msg}"
+    );
+}
+
+#[test]
 fn an_unknown_algorithm_is_refused() {
     let msg = parse("algo = \"ppo\"\n").expect_err("ppo").to_string();
     assert!(msg.contains("ppo"), "{msg}");

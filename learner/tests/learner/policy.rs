@@ -4,8 +4,9 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use acrnav_learner::config::MatmulPrecision;
 use acrnav_learner::eval::{EpisodeRecord, evaluate};
-use acrnav_learner::{Agent, Algo, LearnerError, PolicyNet};
+use acrnav_learner::{Agent, AgentConfig, Algo, LearnerError, PolicyNet};
 use acrnav_sim::{EnvConfig, Scenario};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -14,9 +15,17 @@ use tch::Tensor;
 use super::common::{LAYOUT, OBS_DIM, random_batches, random_obs, small_config, torch_rng_lock};
 
 fn trained(algo: Algo, seed: u64) -> Agent {
+    trained_at(algo, seed, MatmulPrecision::F32)
+}
+
+fn trained_at(algo: Algo, seed: u64, matmul: MatmulPrecision) -> Agent {
+    let cfg = AgentConfig {
+        matmul,
+        ..small_config()
+    };
     let mut a = {
         let _guard = torch_rng_lock();
-        Agent::new(algo, small_config(), LAYOUT, seed).expect("valid config")
+        Agent::new(algo, cfg, LAYOUT, seed).expect("valid config")
     };
     for b in &random_batches(seed + 100, 4, 64) {
         let _ = a.update(b);
@@ -29,12 +38,17 @@ fn load(path: &Path) -> Result<PolicyNet, LearnerError> {
     PolicyNet::load(path)
 }
 
+/// Also under `agent.matmul = "bf16"`: the agent learns with bf16 products but acts in fp32, as
+/// the exported policy does.
 #[test]
 fn an_exported_policy_acts_exactly_as_the_agent() {
-    for algo in [Algo::AcrTd3, Algo::Ddpg, Algo::Sac] {
+    let cases = [Algo::AcrTd3, Algo::Ddpg, Algo::Sac]
+        .into_iter()
+        .flat_map(|a| [(a, MatmulPrecision::F32), (a, MatmulPrecision::Bf16)]);
+    for (algo, matmul) in cases {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("policy.safetensors");
-        let mut agent = trained(algo, 40);
+        let mut agent = trained_at(algo, 40, matmul);
         agent.export_policy(&path).expect("export");
         let policy = load(&path).expect("load the exported policy");
         assert_eq!(policy.algo(), algo, "algorithm in the metadata");
@@ -53,7 +67,7 @@ fn an_exported_policy_acts_exactly_as_the_agent() {
             );
             assert_eq!(
                 got, want,
-                "{algo:?}: policy file and agent disagree on {n} observations"
+                "{algo:?} ({matmul:?}): policy file and agent disagree on {n} observations"
             );
         }
     }
