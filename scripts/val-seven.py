@@ -19,6 +19,8 @@ import sys
 # Two-sided 95 % Student t quantiles by degrees of freedom (n - 1 seeds).
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 RECIPE = "ACR-TD3"
+# Labels of the runs at the adopted budget end in this (`TD3 budget-1200k`, ...).
+BUDGET_SUFFIX = " budget-1200k"
 
 
 def load(path):
@@ -56,6 +58,33 @@ def welch_ci(xs, ys):
     return f"{m:+.1f} ± {100 * t * (vx + vy) ** 0.5:.1f}"
 
 
+def table(runs, reference, order):
+    """One Markdown table: each label of `order` against `reference`, paired by seed and Welch."""
+    base = runs[reference]
+    print(f"| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to {reference}, by seed | paired difference, mean ± CI | unpaired difference to all {reference} seeds (Welch) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label in order:
+        by_seed = runs[label]
+        seeds = sorted(by_seed)
+        seven = [by_seed[s][0] for s in seeds]
+        six = [by_seed[s][1] for s in seeds]
+
+        def world(name):
+            return statistics.mean(by_seed[s][2][name] for s in seeds)
+
+        diffs = [(s, by_seed[s][0] - base[s][0]) for s in seeds if s in base]
+        paired = [f"s{s} {100 * d:+.1f}" for s, d in diffs]
+        paired_txt = ", ".join(paired) if label != reference else "(the reference)"
+        paired_ci = signed_ci([d for _, d in diffs]) if label != reference and diffs else "-"
+        base_seven = [v[0] for v in base.values()]
+        unpaired = welch_ci(seven, base_seven) if label != reference else "-"
+        print(
+            f"| {label} | {', '.join(str(s) for s in seeds)} | {mean_ci(seven)} "
+            f"| {mean_ci(six)} | {100 * world('val-cross'):.1f} "
+            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} | {paired_ci} | {unpaired} |"
+        )
+
+
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
     runs = {}  # label -> {seed: (seven, six, worlds, run)}
@@ -73,7 +102,6 @@ def main():
         runs.setdefault(label, {})[seed] = (seven, six, worlds, d.removeprefix(root + "/").rstrip("/"))
     if RECIPE not in runs:
         sys.exit(f"no runs labelled {RECIPE} with eval/val and eval/val-cross under {root}")
-    base = runs[RECIPE]
     print("# The seven-world validation mean\n")
     print(
         "The six tuning worlds and val-cross (scenarios/validation/, the generator), fixed sets of "
@@ -85,29 +113,19 @@ def main():
         "in its run.json), so the last column also gives the unpaired difference to all of "
         f"{RECIPE}'s seeds (Welch), which does not lean on the pairing.\n"
     )
-    print("| recipe | seeds | seven-world mean | six-world mean | val-cross | val-fast | generator | paired difference to ACR-TD3, by seed | paired difference, mean ± CI | unpaired difference to all ACR-TD3 seeds (Welch) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
     order = [RECIPE] + sorted(l for l in runs if l != RECIPE)
-    for label in order:
-        by_seed = runs[label]
-        seeds = sorted(by_seed)
-        seven = [by_seed[s][0] for s in seeds]
-        six = [by_seed[s][1] for s in seeds]
-
-        def world(name):
-            return statistics.mean(by_seed[s][2][name] for s in seeds)
-
-        diffs = [(s, by_seed[s][0] - base[s][0]) for s in seeds if s in base]
-        paired = [f"s{s} {100 * d:+.1f}" for s, d in diffs]
-        paired_txt = ", ".join(paired) if label != RECIPE else "(the reference)"
-        paired_ci = signed_ci([d for _, d in diffs]) if label != RECIPE and diffs else "-"
-        base_seven = [v[0] for v in base.values()]
-        unpaired = welch_ci(seven, base_seven) if label != RECIPE else "-"
+    table(runs, RECIPE, order)
+    # The adopted budget (round 13): every algorithm at 1.2M against ACR-TD3 at 1.2M, the
+    # comparison the headline will make once all four have run there.
+    budget = [l for l in order if l.endswith(BUDGET_SUFFIX)]
+    reference = "ACR-TD3" + BUDGET_SUFFIX
+    if reference in budget and len(budget) > 1:
         print(
-            f"| {label} | {', '.join(str(s) for s in seeds)} | {mean_ci(seven)} "
-            f"| {mean_ci(six)} | {100 * world('val-cross'):.1f} "
-            f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} | {paired_ci} | {unpaired} |"
+            f"\n## At the adopted budget (1.2M steps): every algorithm against {reference}\n\n"
+            "The same figures, the reference being the recipe at 1.2M steps; the baselines' runs at "
+            "1.2M are in progress until each has 3 seeds.\n"
         )
+        table(runs, reference, [reference] + [l for l in budget if l != reference])
     print("\nRuns: " + "; ".join(
         f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
     ) + ".\n")
