@@ -472,15 +472,14 @@ mod tests {
     /// close to fp32's, and the acting view computing exactly as an fp32 network.
     #[test]
     fn bf16_products_stay_close_to_fp32_and_train_fp32_weights() {
+        // Copies, not re-seeded twins: tests on other threads draw from libtorch's one generator.
         let bf = MatmulPrecision::Bf16;
-        tch::manual_seed(5);
         let c32 = Critics::new(2, 44, &[256, 256], 2);
-        tch::manual_seed(5);
         let c16 = Critics::new(2, 44, &[256, 256], 2).with_precision(bf);
-        tch::manual_seed(5);
+        c16.copy_from(&c32);
         let m32 = Mlp::new(44, &[256, 256], 2);
-        tch::manual_seed(5);
         let m16 = Mlp::new(44, &[256, 256], 2).with_precision(bf);
+        m16.copy_from(&m32);
         let obs = Tensor::rand([64, 44], (Kind::Float, Device::Cpu));
         let act = Tensor::rand([64, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
         for (what, want, got) in [
