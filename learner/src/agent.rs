@@ -341,18 +341,12 @@ impl Agent {
         obs: &[f32],
         eps: Option<&[f32]>,
     ) -> Result<Vec<f32>, LearnerError> {
-        // Acting is fp32 whatever `agent.matmul` says, as a loaded policy acts.
-        let noise = eps.map(|e| (e, self.cfg.exploration_noise as f32));
-        match &self.policy {
-            Policy::Deterministic { actor, .. } => {
-                let actor = actor.fp32_view();
-                crate::policy::act(ActorRef::Deterministic(&actor), &self.layout, obs, noise)
-            }
-            Policy::Gaussian { actor, .. } => {
-                let actor = actor.fp32_view();
-                crate::policy::act(ActorRef::Gaussian(&actor), &self.layout, obs, noise)
-            }
-        }
+        let actor = match &self.policy {
+            Policy::Deterministic { actor, .. } => ActorRef::Deterministic(actor),
+            Policy::Gaussian { actor, .. } => ActorRef::Gaussian(actor),
+        };
+        let std = self.cfg.exploration_noise as f32;
+        crate::policy::act(actor, &self.layout, obs, eps.map(|e| (e, std)))
     }
 
     /// One gradient update on `batch`.

@@ -102,7 +102,8 @@ impl Mlp {
         self
     }
 
-    /// The same parameters (shared storage, not copied) computing in fp32: how the agent acts.
+    /// The same parameters (shared storage, not copied) computing in fp32: how every actor acts
+    /// ([`crate::policy`]'s `act`).
     pub fn fp32_view(&self) -> Self {
         Self {
             flat: self.flat.shallow_clone(),

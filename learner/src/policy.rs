@@ -343,6 +343,19 @@ pub(crate) fn act(
             eps.len()
         )));
     }
+    // Acting computes in fp32 whatever the learner's `agent.matmul`, so the agent's live actor
+    // and a loaded policy take the same action (views share the parameters, nothing is copied).
+    let (det, gauss);
+    let actor = match actor {
+        ActorRef::Deterministic(a) => {
+            det = a.fp32_view();
+            ActorRef::Deterministic(&det)
+        }
+        ActorRef::Gaussian(a) => {
+            gauss = a.fp32_view();
+            ActorRef::Gaussian(&gauss)
+        }
+    };
     let x = Tensor::from_slice(obs).view([n as i64, d as i64]);
     let eps = noise.map(|(e, std)| (Tensor::from_slice(e).view([n as i64, ACT_DIM as i64]), std));
     let a = tch::no_grad(|| match (actor, eps) {
