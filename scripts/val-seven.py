@@ -5,9 +5,12 @@ Round 9 added val-cross (the test worlds' failure kind) to the six tuning worlds
 from round 10 on are made on the mean over all seven. For every label (one recipe, its runs the
 seeds) under results/runs/{nav,ablations}/ with eval/val and eval/val-cross: the seven-world mean
 per seed, its mean over seeds with a 95 % CI over seeds (Student t), the six-world mean beside it,
-and the difference to the recipe's ACR-TD3 (label `ACR-TD3`) paired by training seed, per seed and
-as a mean over the shared seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the
-adoption rule of a change reads (its CI above zero).
+and the difference to the 600k recipe's ACR-TD3 (label `ACR-TD3`, configs/ablations/nav-600k.toml,
+the base of every 600k ablation) paired by training seed, per seed and as a mean over the shared
+seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the adoption rule of a change
+reads (its CI above zero). A second table compares every algorithm at the recipe's budget since
+round 14 (1.2M steps, configs/nav.toml; labels `<algorithm> budget-1200k`) with ACR-TD3 there: the
+headline's comparison.
 
     python3 scripts/val-seven.py [results/runs] > results/val-seven.md
 """
@@ -115,15 +118,15 @@ def main():
     )
     order = [RECIPE] + sorted(l for l in runs if l != RECIPE)
     table(runs, RECIPE, order)
-    # The adopted budget (round 13): every algorithm at 1.2M against ACR-TD3 at 1.2M, the
-    # comparison the headline will make once all four have run there.
+    # The recipe's budget (adopted in round 13, the headline's since round 14): every algorithm at
+    # 1.2M against ACR-TD3 at 1.2M.
     budget = [l for l in order if l.endswith(BUDGET_SUFFIX)]
     reference = "ACR-TD3" + BUDGET_SUFFIX
     if reference in budget and len(budget) > 1:
         print(
-            f"\n## At the adopted budget (1.2M steps): every algorithm against {reference}\n\n"
-            "The same figures, the reference being the recipe at 1.2M steps; the baselines' runs at "
-            "1.2M are in progress until each has 3 seeds.\n"
+            f"\n## At the recipe's budget (1.2M steps): every algorithm against {reference}\n\n"
+            "The same figures, the reference being the recipe at 1.2M steps (configs/nav.toml), "
+            "the headline's budget; a label with fewer than 3 seeds is still in progress.\n"
         )
         table(runs, reference, [reference] + [l for l in budget if l != reference])
     print("\nRuns: " + "; ".join(

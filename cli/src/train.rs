@@ -62,6 +62,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             t = Trainer::resume(dir)?;
         }
         eprintln!("resumed {} at {} env steps", dir.display(), t.env_steps());
+        if t.env_steps() > 0 && t.replay().is_empty() {
+            // `train.checkpoint_replay = false` keeps checkpoints small, at this price.
+            eprintln!(
+                "warning: the checkpoint holds no replay buffer (train.checkpoint_replay = false): \
+                 training goes on from an empty buffer, so this is not an exact continuation"
+            );
+        }
         t
     } else {
         let mut cfg = match &args.config {

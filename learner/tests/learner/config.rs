@@ -186,3 +186,21 @@ fn every_committed_training_config_loads_with_its_scenario() {
         }
     }
 }
+
+/// The recipe at 600k (`configs/ablations/nav-600k.toml`: what `results/runs/nav/` trained with
+/// and every 600k ablation is judged against) is the recipe (`configs/nav.toml`, 1.2M steps since
+/// round 14) with only the budget changed: an edit to one of the two alone fails here.
+#[test]
+fn the_600k_recipe_is_the_recipe_with_half_its_budget() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let recipe = TrainConfig::load(&root.join("configs/nav.toml")).expect("the recipe");
+    let mut base =
+        TrainConfig::load(&root.join("configs/ablations/nav-600k.toml")).expect("the 600k recipe");
+    assert_eq!(recipe.train.total_env_steps, 1_200_000);
+    assert_eq!(base.train.total_env_steps, 600_000);
+    base.train.total_env_steps = recipe.train.total_env_steps;
+    assert_eq!(
+        base, recipe,
+        "nav-600k.toml differs from nav.toml beyond the budget"
+    );
+}
