@@ -310,6 +310,11 @@ def check(label, docs):
         if key[0] != "Namespace" and \
                 d.get("metadata", {}).get("labels", {}).get("app.kubernetes.io/part-of") != "acrnav":
             err(key, "label app.kubernetes.io/part-of=acrnav missing")
+    # The checks below read the objects as their schemas describe them (a Certificate's
+    # spec.secretName, a workload's pod template); on an object that fails its schema they would
+    # read fields that are not there, so the schema errors come alone.
+    if errors:
+        return errors, len(docs), ""
 
     # 2. The expected objects.
     expect = EXPECT.get(label, DEFAULT_EXPECT)
@@ -705,6 +710,9 @@ def self_test_cert_manager(label, docs):
         (lambda ds: cert(ds, "acrnav-ca").pop("isCA"), "which is not isCA"),
         (lambda ds: cert(ds, "acrnav-tls-actor")["privateKey"].update(size=521), "P-256 or P-384 only"),
         (lambda ds: drop_cert(ds, "acrnav-tls-learner"), "written by no cert-manager Certificate"),
+        # A Certificate with an empty spec fails its schema by name, not with a traceback.
+        (lambda ds: next(d for d in ds if d.get("kind") == "Certificate").update(spec=None),
+         "spec.secretName is required"),
     ]
     for change, want in cases:
         broken = copy.deepcopy(docs)
