@@ -294,6 +294,7 @@ def check(label, docs):
                 err((kind, name), "the token is a placeholder; the servers refuse it (write a random one: head -c 32 /dev/urandom | base64)")
 
     # 1. The Kubernetes schemas, strict (cert-manager's objects against its v1 fields).
+    before_schemas = len(errors)
     for d in docs:
         key = (d.get("kind"), d.get("metadata", {}).get("name"))
         if d.get("apiVersion") == CM_API:
@@ -312,8 +313,10 @@ def check(label, docs):
             err(key, "label app.kubernetes.io/part-of=acrnav missing")
     # The checks below read the objects as their schemas describe them (a Certificate's
     # spec.secretName, a workload's pod template); on an object that fails its schema they would
-    # read fields that are not there, so the schema errors come alone.
-    if errors:
+    # read fields that are not there, so this step's errors come alone (a missing part-of label
+    # among them). A bad token, checked before this step, harms no read below and does not stop
+    # the checks.
+    if len(errors) > before_schemas:
         return errors, len(docs), ""
 
     # 2. The expected objects.

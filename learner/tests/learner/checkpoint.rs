@@ -196,3 +196,44 @@ fn a_missing_or_corrupt_state_file_is_refused_naming_it() {
         other => panic!("expected a checkpoint error for broken JSON, got {other:?}"),
     }
 }
+
+/// A trainer's checkpoint holds its replay buffer only with `train.checkpoint_replay`. Without it
+/// a resume starts at the saved step count from an empty buffer: not an exact continuation, which
+/// `acrnav train --resume` warns about by this very condition.
+#[test]
+fn a_resume_keeps_the_replay_buffer_only_when_it_was_checkpointed() {
+    use acrnav_learner::train::{TrainConfig, Trainer};
+    for with_replay in [true, false] {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut cfg = TrainConfig::new(Algo::Td3);
+        cfg.agent.hidden = vec![16, 16];
+        let t = &mut cfg.train;
+        t.total_env_steps = 400;
+        t.num_envs = 4;
+        t.warmup_steps = 400;
+        t.updates_per_step = 0.0;
+        t.replay_capacity = 1_000;
+        t.eval_every = 0;
+        t.checkpoint_every = 0;
+        t.checkpoint_replay = with_replay;
+        t.log_every = 400;
+        let mut trainer = {
+            let _guard = torch_rng_lock();
+            Trainer::create(cfg, dir.path()).expect("create the run")
+        };
+        trainer.run(&|| false, &mut |_| {}).expect("train");
+        let held = trainer.replay().len();
+        assert!(held >= 400, "the run stored its transitions ({held})");
+        let resumed = {
+            let _guard = torch_rng_lock();
+            Trainer::resume(dir.path()).expect("resume")
+        };
+        assert_eq!(resumed.env_steps(), trainer.env_steps(), "steps restored");
+        let expected = if with_replay { held } else { 0 };
+        assert_eq!(
+            resumed.replay().len(),
+            expected,
+            "checkpoint_replay = {with_replay}: transitions after the resume"
+        );
+    }
+}
