@@ -150,16 +150,22 @@ RUNS=(
   "ablations/budget-1200k-ddpg-s0 configs/nav.toml ddpg 0 DDPG budget-1200k"
   "ablations/budget-1200k-ddpg-s1 configs/nav.toml ddpg 1 DDPG budget-1200k"
   "ablations/budget-1200k-ddpg-s2 configs/nav.toml ddpg 2 DDPG budget-1200k"
-  # Round 14 (Next 2): updates or data, updates_per_step 0.5 at 600k, 3 seeds; stated before
-  # their runs.
+  # Round 15 (Next 1 of round 14): updates or data, updates_per_step 0.5 at 600k, 3 seeds;
+  # stated before their runs.
   "ablations/utd05-s0 configs/ablations/nav-utd05.toml acr-td3 0 ACR-TD3 updates-0.5"
   "ablations/utd05-s1 configs/ablations/nav-utd05.toml acr-td3 1 ACR-TD3 updates-0.5"
   "ablations/utd05-s2 configs/ablations/nav-utd05.toml acr-td3 2 ACR-TD3 updates-0.5"
-  # Round 14 (Next 4, issue 11): bf16 matrix products in the learner, 600k, 3 seeds, on a CPU
-  # with AVX512-BF16 or AMX; stated before their runs.
+  # Round 15 (Next 3 of round 14, issue 11): bf16 matrix products in the learner, 600k,
+  # 3 seeds, on a CPU with AVX512-BF16 or AMX; stated before their runs.
   "ablations/bf16-s0 configs/ablations/nav-bf16.toml acr-td3 0 ACR-TD3 bf16"
   "ablations/bf16-s1 configs/ablations/nav-bf16.toml acr-td3 1 ACR-TD3 bf16"
   "ablations/bf16-s2 configs/ablations/nav-bf16.toml acr-td3 2 ACR-TD3 bf16"
+  # Round 15 (Next 1): the 1.2M budget's gain came from data, so twice the budget, 2.4M steps,
+  # 3 seeds, judged paired against the recipe at 1.2M; stated before their runs. Each run takes
+  # about two sessions' CPU beside another; its checkpoints carry the replay buffer.
+  "ablations/budget-2400k-s0 configs/ablations/nav-budget-2400k.toml acr-td3 0 ACR-TD3 budget-2400k"
+  "ablations/budget-2400k-s1 configs/ablations/nav-budget-2400k.toml acr-td3 1 ACR-TD3 budget-2400k"
+  "ablations/budget-2400k-s2 configs/ablations/nav-budget-2400k.toml acr-td3 2 ACR-TD3 budget-2400k"
 )
 
 one() { # archive name, config, algo, seed, label...
@@ -250,7 +256,7 @@ case "${1:-}" in
       --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
       $r/nav/*/eval/val $r/ablations/budget-1200k-*/eval/val $r/paper/*/eval/val
     "$bin" report --kind ablations --out results \
-      --note "Each label is one recipe, at equal budget (600k environment steps) unless its label says otherwise. ACR-TD3 = configs/ablations/nav-600k.toml, the recipe at 600k (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/nav.toml since round 14 (1.2M environment steps, the one budget not at 600k; adopted in round 13, trained as configs/ablations/nav-budget-1200k.toml, and TD3/SAC/DDPG budget-1200k the baselines at it); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); n-step-3 = configs/ablations/nav-nstep3.toml (three-step returns); updates-0.5 = configs/ablations/nav-utd05.toml (0.5 updates per environment step instead of 0.25); bf16 = configs/ablations/nav-bf16.toml (bf16 matrix products in the learner); TD3 = all three ACR terms off. See results/navigation.md." \
+      --note "Each label is one recipe, at equal budget (600k environment steps) unless its label says otherwise. ACR-TD3 = configs/ablations/nav-600k.toml, the recipe at 600k (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/nav.toml since round 14 (1.2M environment steps, the one budget not at 600k; adopted in round 13, trained as configs/ablations/nav-budget-1200k.toml, and TD3/SAC/DDPG budget-1200k the baselines at it); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); n-step-3 = configs/ablations/nav-nstep3.toml (three-step returns); updates-0.5 = configs/ablations/nav-utd05.toml (0.5 updates per environment step instead of 0.25); bf16 = configs/ablations/nav-bf16.toml (bf16 matrix products in the learner); budget-2400k = configs/ablations/nav-budget-2400k.toml (2.4M environment steps, twice the recipe's budget); TD3 = all three ACR terms off. See results/navigation.md." \
       $r/nav/*acr-td3*/eval/val $r/nav/td3-*/eval/val $r/ablations/*/eval/val
     "$bin" report --kind validation --out results/val-cross \
       --note "val-cross (scenarios/validation/val-cross.toml, round 9): the test worlds' failure kind in its own layout, goals by the test worlds' rule; tuning only. Every archived recipe, each label its seeds." \

@@ -10,7 +10,8 @@ the base of every 600k ablation) paired by training seed, per seed and as a mean
 seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the adoption rule of a change
 reads (its CI above zero). A second table compares every algorithm at the recipe's budget since
 round 14 (1.2M steps, configs/nav.toml; labels `<algorithm> budget-1200k`) with ACR-TD3 there: the
-headline's comparison.
+headline's comparison. A third compares the budget ablations (AGAINST_BUDGET: that budget's
+update count on 600k steps, and twice the budget) with the same reference.
 
     python3 scripts/val-seven.py [results/runs] > results/val-seven.md
 """
@@ -24,6 +25,9 @@ T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8:
 RECIPE = "ACR-TD3"
 # Labels of the runs at the adopted budget end in this (`TD3 budget-1200k`, ...).
 BUDGET_SUFFIX = " budget-1200k"
+# Recipes judged against the recipe at its 1.2M budget, not against 600k (results/navigation.md):
+# the 1.2M budget's update count on 600k steps (round 15: updates or data), and twice the budget.
+AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k"]
 
 
 def load(path):
@@ -129,6 +133,16 @@ def main():
             "the headline's budget; a label with fewer than 3 seeds is still in progress.\n"
         )
         table(runs, reference, [reference] + [l for l in budget if l != reference])
+    against = [l for l in AGAINST_BUDGET if l in runs]
+    if reference in runs and against:
+        print(
+            f"\n## Budget ablations: against {reference}\n\n"
+            "Recipes judged against the recipe at 1.2M steps. `updates-0.5`: 600k steps at 0.5 "
+            "updates per step, the 1.2M recipe's update count on half its data (level by Welch "
+            "says the updates made the budget's gain, lower says the data did). `budget-2400k`: "
+            "2.4M steps at 0.25 (adopted if the paired CI lies above zero).\n"
+        )
+        table(runs, reference, [reference] + against)
     print("\nRuns: " + "; ".join(
         f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
     ) + ".\n")
