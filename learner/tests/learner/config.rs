@@ -187,20 +187,42 @@ fn every_committed_training_config_loads_with_its_scenario() {
     }
 }
 
+/// The recipe (`configs/nav.toml`) and the config at `path` (relative to the repository root),
+/// for the tests below that say how a committed copy of the recipe may differ from it.
+fn the_recipe_and(path: &str) -> (TrainConfig, TrainConfig) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let recipe = TrainConfig::load(&root.join("configs/nav.toml")).expect("the recipe");
+    let other = TrainConfig::load(&root.join(path)).unwrap_or_else(|e| panic!("{path}: {e}"));
+    (recipe, other)
+}
+
 /// The recipe at 600k (`configs/ablations/nav-600k.toml`: what `results/runs/nav/` trained with
 /// and every 600k ablation is judged against) is the recipe (`configs/nav.toml`, 1.2M steps since
 /// round 14) with only the budget changed: an edit to one of the two alone fails here.
 #[test]
 fn the_600k_recipe_is_the_recipe_with_half_its_budget() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let recipe = TrainConfig::load(&root.join("configs/nav.toml")).expect("the recipe");
-    let mut base =
-        TrainConfig::load(&root.join("configs/ablations/nav-600k.toml")).expect("the 600k recipe");
+    let (recipe, mut base) = the_recipe_and("configs/ablations/nav-600k.toml");
     assert_eq!(recipe.train.total_env_steps, 1_200_000);
     assert_eq!(base.train.total_env_steps, 600_000);
     base.train.total_env_steps = recipe.train.total_env_steps;
     assert_eq!(
         base, recipe,
         "nav-600k.toml differs from nav.toml beyond the budget"
+    );
+}
+
+/// Twice the recipe's budget (`configs/ablations/nav-budget-2400k.toml`, round 15) is the recipe
+/// with the budget doubled and the replay buffer checkpointed (so that its runs, longer than a
+/// session, resume with their buffer), nothing else: an edit to the recipe alone fails here.
+#[test]
+fn the_2400k_ablation_is_the_recipe_with_twice_its_budget() {
+    let (recipe, mut long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
+    assert_eq!(long.train.total_env_steps, 2 * recipe.train.total_env_steps);
+    assert!(long.train.checkpoint_replay && !recipe.train.checkpoint_replay);
+    long.train.total_env_steps = recipe.train.total_env_steps;
+    long.train.checkpoint_replay = recipe.train.checkpoint_replay;
+    assert_eq!(
+        long, recipe,
+        "nav-budget-2400k.toml differs from nav.toml beyond the budget and checkpoint_replay"
     );
 }
