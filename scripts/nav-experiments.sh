@@ -201,6 +201,23 @@ case "${1:-}" in
       echo "${ACRNAV_COMMIT:-$(git rev-parse HEAD)}" > "$dir/commit-at-launch"
       "$bin" train --config "$config" --algo "$algo" --seed "$seed" --threads 1 --out "$dir"
     fi
+    # A stop before the budget (Ctrl-C, or a session's end) leaves a final checkpoint and exits
+    # 0. Such a run is not finished: it gets no run.json, so it is neither evaluated nor archived,
+    # and the next `run` resumes it.
+    if ! python3 - "$dir" <<'PY'
+import json, sys, tomllib
+d = sys.argv[1]
+done = json.load(open(f"{d}/checkpoint/trainer.json"))
+want = tomllib.load(open(f"{d}/config.toml", "rb"))["train"]
+minutes = want.get("max_minutes", 0.0)
+if done["env_steps"] >= want["total_env_steps"] or 0 < minutes * 60 <= done["wall_seconds"]:
+    sys.exit(0)
+sys.exit(f"{d}: stopped at {done['env_steps']} of {want['total_env_steps']} environment steps, "
+         "so it is not finished; the same command resumes it")
+PY
+    then
+      exit 3
+    fi
     printf '{"name":"%s","config":"%s","algo":"%s","seed":%s,"commit":"%s"}\n' \
       "$name" "$config" "$algo" "$seed" "$(cat "$dir/commit-at-launch" 2>/dev/null || git rev-parse HEAD)" > "$dir/run.json"
     ;;
