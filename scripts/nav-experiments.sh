@@ -193,17 +193,22 @@ case "${1:-}" in
     if [ -f "$dir/run.json" ]; then
       echo "$dir is finished (run.json); not retrained"
       exit 0
-    elif [ -f "$dir/checkpoint/trainer.json" ] || [ -f "$dir/checkpoint.old/trainer.json" ]; then
-      "$bin" train --resume "$dir" --threads 1
+    fi
+    rc=0
+    if [ -f "$dir/checkpoint/trainer.json" ] || [ -f "$dir/checkpoint.old/trainer.json" ]; then
+      "$bin" train --resume "$dir" --threads 1 || rc=$?
     else
       rm -rf "$dir"
       mkdir -p "$dir"
       echo "${ACRNAV_COMMIT:-$(git rev-parse HEAD)}" > "$dir/commit-at-launch"
-      "$bin" train --config "$config" --algo "$algo" --seed "$seed" --threads 1 --out "$dir"
+      "$bin" train --config "$config" --algo "$algo" --seed "$seed" --threads 1 --out "$dir" || rc=$?
     fi
-    # A stop before the budget (Ctrl-C, or a session's end) leaves a final checkpoint and exits
-    # 0. Such a run is not finished: it gets no run.json, so it is neither evaluated nor archived,
-    # and the next `run` resumes it.
+    # 130: `acrnav train` stopped by Ctrl-C after its final checkpoint (binaries before that exit
+    # status exited 0). Any other failure stops here.
+    if [ "$rc" -ne 0 ] && [ "$rc" -ne 130 ]; then exit "$rc"; fi
+    # A stop before the budget (Ctrl-C, or a session's end) leaves a final checkpoint. Such a run
+    # is not finished: it gets no run.json, so it is neither evaluated nor archived, and the next
+    # `run` resumes it. The checkpoint against the budget is the one test of "finished".
     if ! python3 - "$dir" <<'PY'
 import json, sys, tomllib
 d = sys.argv[1]

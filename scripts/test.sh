@@ -7,6 +7,8 @@ cd "$root"
 export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 ./scripts/setup.sh
 cargo fmt --all -- --check
+# No crate's top-level modules may depend on each other in a cycle.
+python3 scripts/module-cycles.py
 cargo clippy --workspace --all-targets --locked -- -D warnings
 # The multi-process tests start the workspace's binaries (replay-server, learner, actor-worker);
 # `cargo test` builds only the binaries of packages with integration tests, so build them all first.

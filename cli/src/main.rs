@@ -165,7 +165,10 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
-        Command::Train(args) => train::run(&args),
+        Command::Train(args) => match train::run(&args)? {
+            train::Ended::Finished => Ok(()),
+            train::Ended::Interrupted => std::process::exit(train::INTERRUPTED_EXIT),
+        },
         Command::Run(args) => run::run(&args),
         Command::Status(args) => status::run(&args),
         Command::Certs(args) => status::certs(&args),

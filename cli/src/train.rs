@@ -42,8 +42,22 @@ pub struct TrainArgs {
     pub resume: Option<PathBuf>,
 }
 
+/// The exit status of `acrnav train` stopped by Ctrl-C (SIGINT) before its budget: 128 + 2, the
+/// shell's convention, so that a wrapper tells a resumable stop from a finished run without
+/// reading the checkpoint.
+pub const INTERRUPTED_EXIT: i32 = 130;
+
+/// How a training run ended: both leave a final checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// The step or time budget was spent.
+    Finished,
+    /// Ctrl-C before the budget: `acrnav train --resume <dir>` continues the run.
+    Interrupted,
+}
+
 /// Runs training.
-pub fn run(args: &TrainArgs) -> Result<()> {
+pub fn run(args: &TrainArgs) -> Result<Ended> {
     if args.threads > 0 {
         tch::set_num_threads(args.threads);
     }
@@ -173,7 +187,16 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         dir.join("policy.safetensors").display(),
         curves.display()
     );
-    Ok(())
+    // A Ctrl-C in the same step as the budget's end is a finished run.
+    if stop.load(Ordering::SeqCst) && !trainer.budget_spent() {
+        eprintln!(
+            "interrupted at {} of {total} env steps; `acrnav train --resume {}` continues the run",
+            trainer.env_steps(),
+            dir.display()
+        );
+        return Ok(Ended::Interrupted);
+    }
+    Ok(Ended::Finished)
 }
 
 /// A named line of (env steps, value) points.

@@ -555,6 +555,14 @@ impl Trainer {
         writeln!(f, "{value}").map_err(io_err(&path))
     }
 
+    /// Whether the step budget (`train.total_env_steps`) or the time budget (`train.max_minutes`,
+    /// when positive) is spent: where [`run`](Self::run) stops by itself.
+    pub fn budget_spent(&self) -> bool {
+        let out_of_time = self.cfg.train.max_minutes > 0.0
+            && self.state.wall_seconds >= self.cfg.train.max_minutes * 60.0;
+        self.state.env_steps >= self.cfg.train.total_env_steps || out_of_time
+    }
+
     /// Runs until the step or time budget is spent, or `stop()` returns true; checkpoints at the
     /// end. `progress` is called at every log interval.
     pub fn run(
@@ -574,9 +582,7 @@ impl Trainer {
             (Instant::now(), self.state.env_steps, self.agent.updates());
         loop {
             self.state.wall_seconds = wall_before + started.elapsed().as_secs_f64();
-            let out_of_time = self.cfg.train.max_minutes > 0.0
-                && self.state.wall_seconds >= self.cfg.train.max_minutes * 60.0;
-            if self.state.env_steps >= self.cfg.train.total_env_steps || out_of_time || stop() {
+            if self.budget_spent() || stop() {
                 break;
             }
             let agent = &self.agent;

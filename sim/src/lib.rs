@@ -7,7 +7,8 @@
 //! # Layout
 //! - [`config`]: robot, LiDAR, episode and reward settings (TOML, defaults written once).
 //! - [`scenario`]: worlds as TOML data, validated; the paper's four built in.
-//! - [`generator`]: procedural training worlds (a scenario kind), the solvability check.
+//! - [`generator`] (`scenario::generator`, re-exported): procedural training worlds, a kind of
+//!   scenario; the solvability check.
 //! - [`geometry`]: shapes and their queries (parry2d ray casts, nearest point, angular span).
 //! - [`lidar`]: ray casting with angular culling, sector reduction.
 //! - `motion`: closed-form paths and random walks of the moving cylinders.
@@ -31,13 +32,13 @@ pub mod analysis;
 pub mod config;
 pub mod env;
 pub mod error;
-pub mod generator;
 pub mod geometry;
 pub mod lidar;
 mod motion;
 pub mod policy;
 pub mod reward;
 pub mod scenario;
+pub use scenario::generator;
 pub mod vec_env;
 
 pub use config::{

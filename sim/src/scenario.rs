@@ -33,7 +33,8 @@
 //! the movers where they are at t = 0; `"path"` keeps it clear of their whole path or region.
 //!
 //! A file with a `[generator]` table instead describes a procedural world family: every episode
-//! draws a new world from it (see [`crate::generator`]).
+//! draws a new world from it (the child module [`generator`]: a generator is a kind of
+//! scenario, and draws scenarios).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -43,8 +44,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::MoverClearance;
 use crate::error::{Result, SimError, invalid};
-use crate::generator::{Generator, GeneratorFile};
 use crate::geometry::{Arena, Real, Shape};
+
+pub mod generator;
+
+use generator::{Generator, GeneratorFile};
 
 /// Names of the built-in scenarios, in the order of the paper.
 pub const BUILTIN_SCENARIOS: [&str; 4] = ["train", "env1", "env2", "env3"];

@@ -4,6 +4,9 @@
 //! # Layout
 //! - [`f32_in`]: a uniform `f32` strategy for proptest that never trips its float sampler.
 //! - [`unique_run`]: an iceoryx2 run name no other test or test process uses.
+//! - [`batches`]: transition batches whose values encode their position, checked field by field.
+
+pub mod batches;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 

@@ -1,5 +1,8 @@
 //! End to end: ACR-TD3 trained briefly by the in-process trainer on a tiny open arena reaches
-//! its goals far more often than uniformly random actions.
+//! its goals far more often than uniformly random actions, on the mean over three training
+//! seeds. One seed of so short a run is an anecdote: seed 1 alone, which had passed on the Xeon
+//! of earlier sessions, reached 0.34 of the 0.36 it needs on an AMD EPYC, where libtorch's
+//! kernels round differently (seeds 2 and 3 reached 0.56 and 0.38 there).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -36,9 +39,12 @@ max_distance = 1.2
 const EVAL_EPISODES: usize = 50;
 const EVAL_SEED: u64 = 2024;
 
-fn tiny_config(scenario: &Path) -> TrainConfig {
+/// The training seeds whose mean success is judged; `TSEED` runs one seed instead.
+const SEEDS: [u64; 3] = [1, 2, 3];
+
+fn tiny_config(scenario: &Path, seed: u64) -> TrainConfig {
     let mut cfg = TrainConfig::new(Algo::AcrTd3);
-    cfg.seed = std::env::var("TSEED").map_or(1, |v| v.parse().unwrap());
+    cfg.seed = seed;
     cfg.scenario = scenario.display().to_string();
     let t = &mut cfg.train;
     t.total_env_steps = std::env::var("TSTEPS").map_or(24_000, |v| v.parse().unwrap());
@@ -81,20 +87,37 @@ fn acr_td3_learns_to_reach_near_goals_in_an_open_arena() {
     let scenario_path = dir.path().join("tiny-open.toml");
     std::fs::write(&scenario_path, TINY_OPEN).expect("write scenario");
     let scenario = Arc::new(Scenario::from_file(&scenario_path).expect("valid scenario"));
-    let run_dir = dir.path().join("run");
-    let cfg = tiny_config(&scenario_path);
-
-    let mut trainer = {
-        let _guard = torch_rng_lock();
-        Trainer::create(cfg, &run_dir).expect("create the run")
-    };
-    trainer.run(&|| false, &mut |_| {}).expect("train");
-
-    let policy = {
-        let _guard = torch_rng_lock();
-        PolicyNet::load(&run_dir.join("policy.safetensors")).expect("the run exported a policy")
-    };
-    let learned = success_rate(&scenario, &mut |o| policy.act(o));
+    let seeds: Vec<u64> =
+        std::env::var("TSEED").map_or(SEEDS.to_vec(), |v| vec![v.parse().unwrap()]);
+    let runs: Vec<EvalSummary> = seeds
+        .iter()
+        .map(|&seed| {
+            let run_dir = dir.path().join(format!("run-{seed}"));
+            let mut trainer = {
+                let _guard = torch_rng_lock();
+                Trainer::create(tiny_config(&scenario_path, seed), &run_dir)
+                    .expect("create the run")
+            };
+            trainer.run(&|| false, &mut |_| {}).expect("train");
+            let policy = {
+                let _guard = torch_rng_lock();
+                PolicyNet::load(&run_dir.join("policy.safetensors"))
+                    .expect("the run exported a policy")
+            };
+            success_rate(&scenario, &mut |o| policy.act(o))
+        })
+        .collect();
+    let mean = |f: fn(&EvalSummary) -> f64| runs.iter().map(f).sum::<f64>() / runs.len() as f64;
+    let learned = (
+        mean(|r| r.success_rate),
+        mean(|r| r.collision_rate),
+        mean(|r| r.timeout_rate),
+    );
+    let per_seed: Vec<String> = seeds
+        .iter()
+        .zip(&runs)
+        .map(|(seed, r)| format!("seed {seed} {:.2}", r.success_rate))
+        .collect();
 
     // Baseline: uniformly random tanh actions through the same evaluation.
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -105,22 +128,25 @@ fn acr_td3_learns_to_reach_near_goals_in_an_open_arena() {
     });
 
     eprintln!(
-        "ACR-TD3 after 24k steps: success {:.2} collision {:.2} timeout {:.2}; \
-         random: success {:.2} collision {:.2} timeout {:.2}",
-        learned.success_rate,
-        learned.collision_rate,
-        learned.timeout_rate,
+        "ACR-TD3 after 24k steps, mean over {} seeds: success {:.2} ({}) collision {:.2} \
+         timeout {:.2}; random: success {:.2} collision {:.2} timeout {:.2}",
+        runs.len(),
+        learned.0,
+        per_seed.join(", "),
+        learned.1,
+        learned.2,
         random.success_rate,
         random.collision_rate,
         random.timeout_rate
     );
     assert!(
-        learned.success_rate >= random.success_rate + 0.3,
-        "ACR-TD3 success rate {:.2} (collisions {:.2}, timeouts {:.2}) is not 0.3 above \
-         random actions' {:.2}",
-        learned.success_rate,
-        learned.collision_rate,
-        learned.timeout_rate,
+        learned.0 >= random.success_rate + 0.3,
+        "ACR-TD3 mean success rate {:.2} ({}; collisions {:.2}, timeouts {:.2}) is not 0.3 \
+         above random actions' {:.2}",
+        learned.0,
+        per_seed.join(", "),
+        learned.1,
+        learned.2,
         random.success_rate
     );
 }

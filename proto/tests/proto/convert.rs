@@ -85,7 +85,7 @@ fn builder_makes_a_valid_batch_and_starts_over() {
     }
     builder.push_episode(reference.episodes[0]);
     assert_eq!(builder.len(), 3);
-    let built = builder.finish("actor-7", 3, 11);
+    let built = builder.finish("actor-7", 3, reference.seq);
     assert_eq!(built, reference);
     assert!(builder.is_empty());
     // Wrong lengths are refused and leave the builder as it was.

@@ -15,8 +15,7 @@ use tokio::net::TcpListener;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
-pub const OD: usize = 3;
-pub const AD: usize = 2;
+pub use acrnav_test_support::batches::*;
 
 /// A small server config: gRPC only, sampling from the first transition, seeded.
 pub fn config() -> ServerConfig {
@@ -133,59 +132,6 @@ where
             "gave up waiting for {what}"
         );
         tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-}
-
-pub fn obs_of(k: usize, j: usize) -> f32 {
-    (k * 100 + j) as f32
-}
-pub fn act_of(k: usize, j: usize) -> f32 {
-    -((k * 10 + j) as f32) / 8.0
-}
-pub fn next_obs_of(k: usize, j: usize) -> f32 {
-    obs_of(k, j) + 0.5
-}
-pub fn reward_of(k: usize) -> f32 {
-    k as f32 - 0.25
-}
-pub fn terminated_of(k: usize) -> bool {
-    k % 5 == 4
-}
-pub fn truncated_of(k: usize) -> bool {
-    k % 7 == 6 && !terminated_of(k)
-}
-
-/// A valid batch of transitions `first..first + n` from `actor-7` with one successful episode.
-pub fn batch(first: usize, n: usize) -> v1::TransitionBatch {
-    let ks = first..first + n;
-    v1::TransitionBatch {
-        obs_dim: OD as u32,
-        act_dim: AD as u32,
-        count: n as u32,
-        obs: ks
-            .clone()
-            .flat_map(|k| (0..OD).map(move |j| obs_of(k, j)))
-            .collect(),
-        actions: ks
-            .clone()
-            .flat_map(|k| (0..AD).map(move |j| act_of(k, j)))
-            .collect(),
-        rewards: ks.clone().map(reward_of).collect(),
-        next_obs: ks
-            .clone()
-            .flat_map(|k| (0..OD).map(move |j| next_obs_of(k, j)))
-            .collect(),
-        terminated: ks.clone().map(terminated_of).collect(),
-        truncated: ks.map(truncated_of).collect(),
-        actor_id: "actor-7".into(),
-        policy_version: 3,
-        seq: first as u64,
-        episodes: vec![v1::EpisodeSummary {
-            outcome: v1::Outcome::Success as i32,
-            episode_return: 10.0,
-            length: n as u32,
-            spinning: false,
-        }],
     }
 }
 

@@ -36,11 +36,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::{DynamicObstacle, GoalOrder, Goals, Motion, Scenario, Start, segment_hits_static};
 use crate::error::{Result, SimError, invalid};
 use crate::geometry::{Arena, Real, Shape};
-use crate::scenario::{
-    DynamicObstacle, GoalOrder, Goals, Motion, Scenario, Start, segment_hits_static,
-};
 
 /// The file form: `name`, `description` and the `[generator]` table.
 #[derive(Debug, Deserialize)]
