@@ -166,6 +166,18 @@ RUNS=(
   "ablations/budget-2400k-s0 configs/ablations/nav-budget-2400k.toml acr-td3 0 ACR-TD3 budget-2400k"
   "ablations/budget-2400k-s1 configs/ablations/nav-budget-2400k.toml acr-td3 1 ACR-TD3 budget-2400k"
   "ablations/budget-2400k-s2 configs/ablations/nav-budget-2400k.toml acr-td3 2 ACR-TD3 budget-2400k"
+  # Round 17 (Next 1 of round 16): the baselines at 2.4M steps, 3 seeds each, so that ACR-TD3's
+  # lead is judged at equal budget before the headline moves, as round 14 did at 1.2M; stated
+  # before their runs. TD3 seed 0 started beside ACR-TD3's seed 2, before that decision.
+  "ablations/budget-2400k-td3-s0 configs/ablations/nav-budget-2400k.toml td3 0 TD3 budget-2400k"
+  "ablations/budget-2400k-td3-s1 configs/ablations/nav-budget-2400k.toml td3 1 TD3 budget-2400k"
+  "ablations/budget-2400k-td3-s2 configs/ablations/nav-budget-2400k.toml td3 2 TD3 budget-2400k"
+  "ablations/budget-2400k-sac-s0 configs/ablations/nav-budget-2400k.toml sac 0 SAC budget-2400k"
+  "ablations/budget-2400k-sac-s1 configs/ablations/nav-budget-2400k.toml sac 1 SAC budget-2400k"
+  "ablations/budget-2400k-sac-s2 configs/ablations/nav-budget-2400k.toml sac 2 SAC budget-2400k"
+  "ablations/budget-2400k-ddpg-s0 configs/ablations/nav-budget-2400k.toml ddpg 0 DDPG budget-2400k"
+  "ablations/budget-2400k-ddpg-s1 configs/ablations/nav-budget-2400k.toml ddpg 1 DDPG budget-2400k"
+  "ablations/budget-2400k-ddpg-s2 configs/ablations/nav-budget-2400k.toml ddpg 2 DDPG budget-2400k"
 )
 
 one() { # archive name, config, algo, seed, label...
