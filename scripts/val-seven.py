@@ -11,7 +11,10 @@ seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the adoption 
 reads (its CI above zero). A second table compares every algorithm at the recipe's budget since
 round 14 (1.2M steps, configs/nav.toml; labels `<algorithm> budget-1200k`) with ACR-TD3 there: the
 headline's comparison. A third compares the budget ablations (AGAINST_BUDGET: that budget's
-update count on 600k steps, and twice the budget) with the same reference.
+update count on 600k steps, and twice the budget) with the same reference. Once an algorithm
+other than ACR-TD3 has runs at twice the budget (labels `<algorithm> budget-2400k`, round 17), a
+fourth compares every algorithm there with ACR-TD3 there, and a fifth each algorithm at 2.4M
+with itself at 1.2M.
 
     python3 scripts/val-seven.py [results/runs] > results/val-seven.md
 """
@@ -25,6 +28,8 @@ T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8:
 RECIPE = "ACR-TD3"
 # Labels of the runs at the adopted budget end in this (`TD3 budget-1200k`, ...).
 BUDGET_SUFFIX = " budget-1200k"
+# Labels of the runs at twice that budget, 2.4M steps (rounds 16 and 17).
+DOUBLED_SUFFIX = " budget-2400k"
 # Recipes judged against the recipe at its 1.2M budget, not against 600k (results/navigation.md):
 # the 1.2M budget's update count on 600k steps (round 15: updates or data), and twice the budget.
 AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k"]
@@ -143,6 +148,33 @@ def main():
             "2.4M steps at 0.25 (adopted if the paired CI lies above zero).\n"
         )
         table(runs, reference, [reference] + against)
+    # Round 17: every algorithm at twice the budget against ACR-TD3 there (the comparison the
+    # headline would move to), and each algorithm at 2.4M against itself at 1.2M.
+    doubled = [l for l in order if l.endswith(DOUBLED_SUFFIX)]
+    doubled_ref = "ACR-TD3" + DOUBLED_SUFFIX
+    if doubled_ref in doubled and len(doubled) > 1:
+        print(
+            f"\n## At twice the budget (2.4M steps): every algorithm against {doubled_ref}\n\n"
+            "The same figures, the reference being ACR-TD3 at 2.4M steps "
+            "(configs/ablations/nav-budget-2400k.toml); a label with fewer than 3 seeds is still "
+            "in progress.\n"
+        )
+        table(runs, doubled_ref, [doubled_ref] + [l for l in doubled if l != doubled_ref])
+    # ACR-TD3's own is the budget ablations' table above.
+    gains = [
+        l for l in doubled
+        if l != doubled_ref and l.removesuffix(DOUBLED_SUFFIX) + BUDGET_SUFFIX in runs
+    ]
+    if gains:
+        print(
+            "\n## What twice the budget gives each algorithm: 2.4M against 1.2M steps\n\n"
+            "Each algorithm at 2.4M steps against the same algorithm at 1.2M (configs/nav.toml), "
+            "paired by seed.\n"
+        )
+        for label in gains:
+            base = label.removesuffix(DOUBLED_SUFFIX) + BUDGET_SUFFIX
+            table(runs, base, [base, label])
+            print()
     print("\nRuns: " + "; ".join(
         f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
     ) + ".\n")
