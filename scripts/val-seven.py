@@ -130,7 +130,7 @@ def main():
     # The recipe's budget (adopted in round 13, the headline's since round 14): every algorithm at
     # 1.2M against ACR-TD3 at 1.2M.
     budget = [l for l in order if l.endswith(BUDGET_SUFFIX)]
-    reference = "ACR-TD3" + BUDGET_SUFFIX
+    reference = RECIPE + BUDGET_SUFFIX
     if reference in budget and len(budget) > 1:
         print(
             f"\n## At the recipe's budget (1.2M steps): every algorithm against {reference}\n\n"
@@ -151,7 +151,7 @@ def main():
     # Round 17: every algorithm at twice the budget against ACR-TD3 there (the comparison the
     # headline would move to), and each algorithm at 2.4M against itself at 1.2M.
     doubled = [l for l in order if l.endswith(DOUBLED_SUFFIX)]
-    doubled_ref = "ACR-TD3" + DOUBLED_SUFFIX
+    doubled_ref = RECIPE + DOUBLED_SUFFIX
     if doubled_ref in doubled and len(doubled) > 1:
         print(
             f"\n## At twice the budget (2.4M steps): every algorithm against {doubled_ref}\n\n"
@@ -171,10 +171,11 @@ def main():
             "Each algorithm at 2.4M steps against the same algorithm at 1.2M (configs/nav.toml), "
             "paired by seed.\n"
         )
-        for label in gains:
+        for i, label in enumerate(gains):
             base = label.removesuffix(DOUBLED_SUFFIX) + BUDGET_SUFFIX
+            if i:
+                print()
             table(runs, base, [base, label])
-            print()
     print("\nRuns: " + "; ".join(
         f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
     ) + ".\n")
