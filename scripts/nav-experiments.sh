@@ -5,6 +5,9 @@
 #   ./scripts/nav-experiments.sh run NAME                      # one entry of RUNS (e.g. nav/sac-s0)
 #   ./scripts/nav-experiments.sh eval DIR LABEL                # evaluate the policy in DIR
 #   ./scripts/nav-experiments.sh tables                        # results/*.md from results/runs
+#   ./scripts/nav-experiments.sh tables --skip-goalscale       # the same, without re-evaluating the
+#                                   paper-protocol policies for results/test-goalscale/ (their
+#                                   evaluations move by up to a point across CPUs, round 16)
 #   ./scripts/nav-experiments.sh reeval                        # re-evaluate every archived run
 #   ./scripts/nav-experiments.sh crosseval                     # val-cross for every archived run
 #   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
@@ -280,6 +283,12 @@ PY
     archive "$2" "$3"
     ;;
   tables)
+    goalscale=1
+    case "${2:-}" in
+      "") ;;
+      --skip-goalscale) goalscale=0 ;;
+      *) echo "tables: unknown option '$2' (the one option is --skip-goalscale)" >&2; exit 2 ;;
+    esac
     r=results/runs
     label_of() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['label'])" "$1"; }
     # Headline: the recipe, every algorithm with its seeds.
@@ -318,21 +327,25 @@ PY
     printf '%s\n' "ACR-TD3, the recipe (configs/nav.toml): the seed with the best mean validation success, from $best." \
       "Evaluate it anywhere: acrnav eval --policy results/policies/acr-td3-nav/policy.safetensors --scenarios env3" \
       > results/policies/acr-td3-nav/README.md
-    # The goal-normalisation fix on the paper-protocol policies, without retraining.
-    for d in $r/paper/*/; do
-      [ -f "$d/eval/test/eval.json" ] || continue
-      label="$(label_of "$d/eval/test/eval.json"), goals at training scale"
-      "$bin" eval --policy "$d/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
-        --config configs/eval/goal-scale-train-diagonal.toml --allow-observation-change \
-        --out "$d/eval/test-goalscale" > /dev/null
-      rm -f "$d"/eval/test-goalscale/*.png
-    done
-    "$bin" report --kind test --out results/test-goalscale \
-      --note "Paper-protocol policies on Env1-3 with test goals read at the training arena's scale (configs/eval/goal-scale-train-diagonal.toml): the goal-normalisation fix without retraining. Compare with the (paper protocol) rows of results/table2.md." \
-      $r/paper/*/eval/test-goalscale
+    # The goal-normalisation fix on the paper-protocol policies, without retraining. Skipped with
+    # --skip-goalscale: the policies do not change, and their evaluations are not bit-identical
+    # across CPUs (results/navigation.md, round 16), so a run's tables need not move those files.
+    if [ "$goalscale" = 1 ]; then
+      for d in $r/paper/*/; do
+        [ -f "$d/eval/test/eval.json" ] || continue
+        label="$(label_of "$d/eval/test/eval.json"), goals at training scale"
+        "$bin" eval --policy "$d/policy.safetensors" --scenarios env1,env2,env3 --label "$label" \
+          --config configs/eval/goal-scale-train-diagonal.toml --allow-observation-change \
+          --out "$d/eval/test-goalscale" > /dev/null
+        rm -f "$d"/eval/test-goalscale/*.png
+      done
+      "$bin" report --kind test --out results/test-goalscale \
+        --note "Paper-protocol policies on Env1-3 with test goals read at the training arena's scale (configs/eval/goal-scale-train-diagonal.toml): the goal-normalisation fix without retraining. Compare with the (paper protocol) rows of results/table2.md." \
+        $r/paper/*/eval/test-goalscale
+    fi
     ;;
   *)
-    echo "usage: $0 train NAME CONFIG ALGO SEED | run NAME | eval DIR LABEL | relabel DIR LABEL | archive DIR DST | tables | all" >&2
+    echo "usage: $0 train NAME CONFIG ALGO SEED | run NAME | eval DIR LABEL | relabel DIR LABEL | archive DIR DST | tables [--skip-goalscale] | all" >&2
     exit 2
     ;;
 esac
