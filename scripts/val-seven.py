@@ -97,6 +97,21 @@ def table(runs, reference, order):
         )
 
 
+def budget_table(runs, order, suffix, title, reference_text):
+    """Every algorithm whose label ends in `suffix` against ACR-TD3 at that budget, once the
+    reference and at least one other algorithm have runs there."""
+    labels = [l for l in order if l.endswith(suffix)]
+    reference = RECIPE + suffix
+    if reference not in labels or len(labels) < 2:
+        return
+    print(
+        f"\n## {title}: every algorithm against {reference}\n\n"
+        f"The same figures, the reference being {reference_text}; a label with fewer than 3 "
+        "seeds is still in progress.\n"
+    )
+    table(runs, reference, [reference] + [l for l in labels if l != reference])
+
+
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
     runs = {}  # label -> {seed: (seven, six, worlds, run)}
@@ -129,15 +144,9 @@ def main():
     table(runs, RECIPE, order)
     # The recipe's budget (adopted in round 13, the headline's since round 14): every algorithm at
     # 1.2M against ACR-TD3 at 1.2M.
-    budget = [l for l in order if l.endswith(BUDGET_SUFFIX)]
+    budget_table(runs, order, BUDGET_SUFFIX, "At the recipe's budget (1.2M steps)",
+                 "the recipe at 1.2M steps (configs/nav.toml), the headline's budget")
     reference = RECIPE + BUDGET_SUFFIX
-    if reference in budget and len(budget) > 1:
-        print(
-            f"\n## At the recipe's budget (1.2M steps): every algorithm against {reference}\n\n"
-            "The same figures, the reference being the recipe at 1.2M steps (configs/nav.toml), "
-            "the headline's budget; a label with fewer than 3 seeds is still in progress.\n"
-        )
-        table(runs, reference, [reference] + [l for l in budget if l != reference])
     against = [l for l in AGAINST_BUDGET if l in runs]
     if reference in runs and against:
         print(
@@ -150,16 +159,10 @@ def main():
         table(runs, reference, [reference] + against)
     # Round 17: every algorithm at twice the budget against ACR-TD3 there (the comparison the
     # headline would move to), and each algorithm at 2.4M against itself at 1.2M.
+    budget_table(runs, order, DOUBLED_SUFFIX, "At twice the budget (2.4M steps)",
+                 "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml)")
     doubled = [l for l in order if l.endswith(DOUBLED_SUFFIX)]
     doubled_ref = RECIPE + DOUBLED_SUFFIX
-    if doubled_ref in doubled and len(doubled) > 1:
-        print(
-            f"\n## At twice the budget (2.4M steps): every algorithm against {doubled_ref}\n\n"
-            "The same figures, the reference being ACR-TD3 at 2.4M steps "
-            "(configs/ablations/nav-budget-2400k.toml); a label with fewer than 3 seeds is still "
-            "in progress.\n"
-        )
-        table(runs, doubled_ref, [doubled_ref] + [l for l in doubled if l != doubled_ref])
     # ACR-TD3's own is the budget ablations' table above.
     gains = [
         l for l in doubled
