@@ -5,6 +5,7 @@
 #   ./scripts/nav-experiments.sh run NAME                      # one entry of RUNS (e.g. nav/sac-s0)
 #   ./scripts/nav-experiments.sh eval DIR LABEL                # evaluate the policy in DIR
 #   ./scripts/nav-experiments.sh tables                        # results/*.md from results/runs
+#                                   (results/headline.md: the four algorithms at each budget)
 #   ./scripts/nav-experiments.sh tables --skip-goalscale       # the same, without re-evaluating the
 #                                   paper-protocol policies for results/test-goalscale/ (their
 #                                   evaluations move by up to a point across CPUs, round 16)
@@ -310,6 +311,8 @@ PY
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
+    # The headline of results/navigation.md and README.md, read from the tables just written.
+    python3 scripts/headline.py results > results/headline.md
     # The shipped policy: the recipe's ACR-TD3 seed (1.2M steps, round 14) with the best mean
     # validation success (chosen on the validation worlds, never on env1-3), with its evals.
     best="$(python3 - "$r"/ablations/budget-1200k-s[0-9]*/eval/val/eval.json <<'PY'
