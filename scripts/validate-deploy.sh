@@ -9,7 +9,10 @@
 #      references resolve (Services -> pods and named ports, volumes -> ConfigMaps/Secrets,
 #      mounts -> volumes, --replay/--learner addresses -> Services and pod DNS names), gRPC
 #      probes on each --health-listen port, resources, the non-root security context, the
-#      Prometheus annotations, distributed.actors in the ConfigMap = the actors deployed, no
+#      Prometheus annotations, distributed.actors in the ConfigMap = the actors deployed, the
+#      ConfigMap's train.toml outside [distributed] = a committed config under configs/, the
+#      replay-server's --obs-dim = that config's observation length and its memory limit >= the
+#      buffer twice (the checkpoints' shadow copy; 3 broken copies of overlays/example refused), no
 #      service-account token mounted, NetworkPolicies that deny by default and admit only
 #      acrnav pods to each gRPC (--listen) port, and TLS done whole: no half-TLS deployment
 #      (every gRPC server or none, https:// exactly when TLS, a CA for every TLS client), a
@@ -103,6 +106,7 @@ rc=0
 python3 - "$k8s_version" "$render_failed" "${rendered[@]}" <<'PY' || rc=$?
 import base64
 import collections
+import glob
 import re
 import sys
 import tomllib
@@ -125,6 +129,8 @@ REQUIRE_MTLS = {"overlays/example-mtls", "overlays/example-cert-manager"}
 # Overlays whose TLS Secrets cert-manager writes (deploy/components/cert-manager): every TLS
 # Secret a pod mounts must come from a Certificate of the overlay.
 REQUIRE_CERT_MANAGER = {"overlays/example-cert-manager"}
+# The overlay whose copies, broken in each way, the train.toml and replay-server checks must refuse.
+REPLAY_SELF_TEST = "overlays/example"
 # The base mounts Secret acrnav-token but leaves creating it to the overlays.
 EXTERNAL_SECRETS_BY_TARGET = {"base": {"acrnav-token"}}
 DEFAULT_EXPECT = {
@@ -147,6 +153,59 @@ PLACEHOLDER_WORDS = tuple(re.findall(r'"([^"]+)"', re.search(
     r"pub const PLACEHOLDER_WORDS: \[&str; \d+\] =\s*\[([^\]]*)\]", _SECURITY_RS).group(1)))
 assert MIN_TOKEN_BYTES > 0 and PLACEHOLDER_WORDS, "token rule not found in ops/src/security.rs"
 TRAIN_KEYS = {"algo", "seed", "scenario", "train", "agent", "env", "distributed"}
+# A ConfigMap's train.toml is one of the committed configs (everything outside [distributed] equal
+# to it, as parsed), so that a cluster trains what the tables measured.
+RECIPES = {p: tomllib.load(open(p, "rb"))
+           for p in sorted(glob.glob("configs/*.toml") + glob.glob("configs/ablations/*.toml"))}
+
+
+def _rust(path, pattern, what):
+    """The first group of `pattern` in the Rust source `path`: a default read from its one
+    definition, as the token rule is; a missing one fails loudly, naming what to update."""
+    m = re.search(pattern, open(path).read())
+    assert m, f"{what} not found in {path}: update scripts/validate-deploy.sh"
+    return m.group(1)
+
+
+# The observation's length (sim/src/config.rs, ObservationConfig::obs_dim) and its defaults, the
+# replay slot (replay/src/buffer.rs, slot_bytes: 4 x (2 obs_dim + act_dim + 1) + 2 bytes) and the
+# replay-server's defaults (replay-server/src/config.rs): the memory and --obs-dim checks below.
+_rust("sim/src/config.rs", r"(sectors \* \(1 \+ self\.history\) \+ 4)", "the observation length")
+_rust("replay/src/buffer.rs", r"(\.checked_mul\(2\)\?\s*\.checked_add\(act_dim\)\?\s*\.checked_add\(1\)\?;\s*"
+      r"floats\.checked_mul\(size_of::<f32>\(\)\)\?\.checked_add\(2\))", "the replay slot's size")
+SECTORS_DEFAULT = int(_rust("sim/src/config.rs", r"sectors: (\d+),", "lidar.sectors' default"))
+HISTORY_DEFAULT = int(_rust("sim/src/config.rs", r"history: (\d+),", "observation.history's default"))
+REPLAY_OBS_DIM_DEFAULT = int(_rust("replay-server/src/config.rs", r"obs_dim: (\d+),", "the replay-server's obs_dim"))
+ACT_DIM = int(_rust("replay-server/src/config.rs", r"act_dim: (\d+),", "the replay-server's act_dim"))
+REPLAY_CAPACITY_DEFAULT = int(_rust("replay/src/buffer.rs", r"pub const DEFAULT_CAPACITY: usize = ([\d_]+);",
+                                    "DEFAULT_CAPACITY").replace("_", ""))
+# Beyond the buffer's columns and their checkpoint copy: code, runtime and connection buffers
+# (10 MiB measured in results/load-bench.md, plus 8 MiB of HTTP/2 window per insert stream).
+REPLAY_OVERHEAD = 256 << 20
+MEMORY_UNITS = {"Ki": 1 << 10, "Mi": 1 << 20, "Gi": 1 << 30, "Ti": 1 << 40, "k": 10**3, "M": 10**6, "G": 10**9, "T": 10**12}
+
+
+def obs_dim_of(cfg):
+    env = cfg.get("env", {})
+    sectors = env.get("lidar", {}).get("sectors", SECTORS_DEFAULT)
+    return sectors * (1 + env.get("observation", {}).get("history", HISTORY_DEFAULT)) + 4
+
+
+def memory_bytes(q):
+    """A Kubernetes memory quantity (`5Gi`, `512Mi`, `2G`, `1000000`) in bytes, else None."""
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)([KMGT]i|[kMGT])?", str(q))
+    return int(float(m.group(1)) * MEMORY_UNITS.get(m.group(2), 1)) if m else None
+
+
+def flat(d, prefix=""):
+    """A parsed TOML table as dotted key -> value."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 # cert-manager.io/v1: the Kubernetes schemas do not cover its CRDs, so its objects are checked
 # here, strictly, against the fields of the v1 API (cert-manager.io/docs/reference/api-docs).
@@ -351,6 +410,7 @@ def check(label, docs):
     services = {n: d for (k, n), d in objs.items() if k == "Service"}
     workloads = [(k, n, d) for (k, n), d in objs.items() if k in WORKLOAD_KINDS]
     actors_deployed = 0
+    replay_servers = []  # (workload obj, container) of every replay-server
     servers = []  # (container obj, tls, mtls) of every container serving gRPC
     clients = []  # (container obj, args) of every container dialling --replay/--learner
     key_secrets = collections.defaultdict(set)  # TLS key Secret -> workloads mounting it
@@ -414,6 +474,7 @@ def check(label, docs):
                     err(obj, f"volume {v['name']}: Secret {s} is neither rendered nor documented as created by hand")
         containers = pod.get("containers", [])
         cnames = {c["name"] for c in containers}
+        replay_servers += [(obj, c) for c in containers if (c.get("command") or [""])[0] == "replay-server"]
         all_ports = collections.Counter()
         port_names = collections.Counter()
         for c in containers:
@@ -687,15 +748,56 @@ def check(label, docs):
         if actors_deployed and actors != actors_deployed:
             err(obj, f"train.toml: distributed.actors = {actors} but {actors_deployed} actor-workers are deployed "
                      "(the actors' pacing divides the learner's budget by distributed.actors)")
+        recipe = flat({k: v for k, v in cfg.items() if k != "distributed"})
+        if not any(flat(r) == recipe for r in RECIPES.values()):
+            def differs(r):
+                f = flat(r)
+                return sorted(k for k in set(f) | set(recipe) if f.get(k) != recipe.get(k))
+            # Fewest differing keys; on a tie the recipes of configs/ before their ablations.
+            near = min(RECIPES, key=lambda p: (len(differs(RECIPES[p])), p.count("/"), p))
+            err(obj, f"train.toml outside [distributed] is no committed config under configs/; the nearest, "
+                     f"{near}, differs in {', '.join(differs(RECIPES[near]))}")
+        # The replay-server stores this observation and holds the buffer twice once it checkpoints.
+        obs_dim = obs_dim_of(cfg)
+        for wobj, c in replay_servers:
+            args = c.get("args", [])
+            served = int(flag(args, "obs-dim") or REPLAY_OBS_DIM_DEFAULT)
+            if served != obs_dim:
+                err(wobj, f"replay-server stores {served}-float observations (--obs-dim) but train.toml's are "
+                          f"{obs_dim} (lidar.sectors x (1 + observation.history) + 4): it would refuse every insert")
+                continue
+            capacity = int(flag(args, "capacity") or REPLAY_CAPACITY_DEFAULT)
+            columns = capacity * (4 * (2 * obs_dim + ACT_DIM + 1) + 2)
+            need = columns * (2 if flag(args, "checkpoint-dir") else 1) + REPLAY_OVERHEAD
+            limit = memory_bytes(c.get("resources", {}).get("limits", {}).get("memory"))
+            if limit is None or limit < need:
+                err(wobj, f"replay-server memory limit {c.get('resources', {}).get('limits', {}).get('memory')} "
+                          f"is under the {need / 2**30:.2f} GiB it needs: {capacity} transitions x "
+                          f"{columns // capacity} B, twice with checkpoints (their shadow copy), plus "
+                          f"{REPLAY_OVERHEAD >> 20} MiB")
     counts = collections.Counter(k for k, _ in objs)
     summary = ", ".join(f"{k} {n}" for k, n in sorted(counts.items()))
     return errors, len(docs), summary
 
 
+def refused(label, docs, cases, what):
+    """Runs `check` on a copy of `docs` changed by each case and fails unless it reports the
+    case's error; returns the number of cases."""
+    import copy
+
+    for change, want in cases:
+        broken = copy.deepcopy(docs)
+        change(broken)
+        errors, _, _ = check(label, broken)
+        if not any(want in e for e in errors):
+            raise SystemExit(f"validate-deploy: FAIL self-test: {label} broken to expect {want!r} passed the "
+                             f"{what} checks (errors: {errors})")
+    return len(cases)
+
+
 def self_test_cert_manager(label, docs):
     """Each cert-manager check must fire on the rendered overlay broken in its way, or its pass
     means nothing: (change, the error it must produce)."""
-    import copy
 
     def cert(ds, name):
         return next(d for d in ds if d.get("kind") == "Certificate" and d["metadata"]["name"] == name)["spec"]
@@ -717,14 +819,35 @@ def self_test_cert_manager(label, docs):
         (lambda ds: next(d for d in ds if d.get("kind") == "Certificate").update(spec=None),
          "spec.secretName is required"),
     ]
-    for change, want in cases:
-        broken = copy.deepcopy(docs)
-        change(broken)
-        errors, _, _ = check(label, broken)
-        if not any(want in e for e in errors):
-            raise SystemExit(f"validate-deploy: FAIL self-test: {label} broken to expect {want!r} passed the "
-                             f"cert-manager checks (errors: {errors})")
-    return len(cases)
+    return refused(label, docs, cases, "cert-manager")
+
+
+def self_test_replay(label, docs):
+    """The train.toml and replay-server checks must each fire on the rendered overlay broken in
+    its way: (change, the error it must produce)."""
+
+    def train(ds):
+        return next(d for d in ds if d.get("kind") == "ConfigMap" and "train.toml" in d.get("data", {}))["data"]
+
+    def replay(ds):
+        return next(d for d in ds if d.get("kind") == "StatefulSet" and d["metadata"]["name"] == "acrnav-replay"
+                    )["spec"]["template"]["spec"]["containers"][0]
+
+    def retune(ds):
+        t = train(ds)
+        t["train.toml"] = re.sub(r"(?m)^total_env_steps = .*$", "total_env_steps = 1234567", t["train.toml"])
+
+    def drop_obs_dim(ds):
+        c = replay(ds)
+        c["args"] = [a for a in c["args"] if not a.startswith("--obs-dim")]
+
+    cases = [
+        (retune, "is no committed config under configs/; the nearest, configs/nav.toml, differs in "
+                 "train.total_env_steps"),
+        (drop_obs_dim, f"replay-server stores {REPLAY_OBS_DIM_DEFAULT}-float observations"),
+        (lambda ds: replay(ds)["resources"]["limits"].update(memory="3Gi"), "replay-server memory limit 3Gi is under"),
+    ]
+    return refused(label, docs, cases, "train.toml and replay-server")
 
 
 self_test()
@@ -734,6 +857,8 @@ for label, path in TARGETS:
     errors, n, summary = check(label, docs)
     if label in REQUIRE_CERT_MANAGER and not errors:
         summary += f"; {self_test_cert_manager(label, docs)} broken copies each refused"
+    if label == REPLAY_SELF_TEST and not errors:
+        summary += f"; {self_test_replay(label, docs)} broken copies each refused"
     if errors:
         failed += 1
         for e in errors:

@@ -1,5 +1,6 @@
 # The example cluster the overlays share (not applied on its own): namespace acrnav, the image
-# from your registry, 8 actor-workers, bigger volumes, and the shared token from ./token. Apply
+# from your registry, 8 actor-workers training the navigation recipe (./train.toml, configs/nav.toml),
+# the replay-server sized for it, bigger volumes, and the shared token from ./token. Apply
 # one of
 #
 #   kubectl apply -k deploy/overlays/example            # TLS, a certificate per component (default)
@@ -52,6 +53,12 @@ secretGenerator:
       - token=token
 
 patches:
+  # The replay-server for ./train.toml, the navigation recipe: 124-float observations (40 LiDAR
+  # sectors x (1 + 2 history deltas) + 4; the base's default, 44, is the paper protocol's), so
+  # 1006 B per transition (4 x (2 x 124 + 2 + 1) + 2), 1.87 GiB for 2e6 of them, and as much again
+  # for the checkpoints' shadow copy: 3.75 GiB resident from the first checkpoint on (the base's
+  # 2 Gi / 3 Gi hold the paper protocol's 366 B transitions). `scripts/validate-deploy.sh` checks
+  # --obs-dim against train.toml and the memory limit against both copies.
   - target:
       kind: StatefulSet
       name: acrnav-replay
@@ -59,6 +66,15 @@ patches:
       - op: replace
         path: /spec/volumeClaimTemplates/0/spec/resources/requests/storage
         value: 20Gi
+      - op: add
+        path: /spec/template/spec/containers/0/args/-
+        value: --obs-dim=124
+      - op: replace
+        path: /spec/template/spec/containers/0/resources/requests/memory
+        value: 4Gi
+      - op: replace
+        path: /spec/template/spec/containers/0/resources/limits/memory
+        value: 5Gi
   - target:
       kind: StatefulSet
       name: acrnav-learner

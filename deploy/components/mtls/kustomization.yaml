@@ -7,7 +7,9 @@
 # `acrnav status` needs a client certificate too: make-tls-secrets.sh writes one
 # (operator/tls.crt, client only) for --tls-client-cert/--tls-client-key.
 #
-# The `test` operations check that ../tls ran first (the server flags are in place).
+# The `test` operations check that ../tls ran first (the server flags are in place). They pin
+# positions in ../../cluster's manifests: the replay-server's --tls-cert is its ninth flag, after
+# the base's seven and the cluster's --obs-dim.
 apiVersion: kustomize.config.k8s.io/v1alpha1
 kind: Component
 
@@ -17,7 +19,7 @@ patches:
       name: acrnav-replay
     patch: |-
       - op: test
-        path: /spec/template/spec/containers/0/args/7
+        path: /spec/template/spec/containers/0/args/8
         value: --tls-cert=/etc/acrnav/tls/tls.crt
       - op: add
         path: /spec/template/spec/containers/0/args/-
