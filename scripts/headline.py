@@ -18,15 +18,24 @@ at that budget, or without its val-seven row yet, shows "-" in the missing colum
 Layout: `section()` cuts one `## ` section of a markdown file, `rows()` reads its table into
 label -> cells; `main()` prints one table per budget.
 """
+import importlib.util
+import os
 import sys
 from decimal import ROUND_HALF_UP, Decimal
 
-ALGORITHMS = ["ACR-TD3", "TD3", "SAC", "DDPG"]
+# The reference label, the budgets' label suffixes and their val-seven headings, defined once in
+# val-seven.py.
+_spec = importlib.util.spec_from_file_location(
+    "val_seven", os.path.join(os.path.dirname(os.path.abspath(__file__)), "val-seven.py"))
+val_seven = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(val_seven)
+RECIPE = val_seven.RECIPE
+ALGORITHMS = [RECIPE, "TD3", "SAC", "DDPG"]
 # (label suffix, what the budget is, the heading of its table in val-seven.md): the recipe's budget
 # since round 14 first, then twice it.
 BUDGETS = [
-    (" budget-1200k", "the recipe's 1.2M steps (configs/nav.toml)", "At the recipe's budget"),
-    (" budget-2400k", "2.4M steps (configs/ablations/nav-budget-2400k.toml)", "At twice the budget"),
+    (val_seven.BUDGET_SUFFIX, "the recipe's 1.2M steps (configs/nav.toml)", val_seven.BUDGET_TITLE),
+    (val_seven.DOUBLED_SUFFIX, "2.4M steps (configs/ablations/nav-budget-2400k.toml)", val_seven.DOUBLED_TITLE),
 ]
 
 
@@ -63,7 +72,7 @@ def seeds_of(cell):
 
 
 def figure(cell):
-    """`96.0% ± 1.9 (5 seeds)` -> `96.0 ± 1.9`; `1.063 ± 0.050 (5 seeds)` -> `1.06`."""
+    """`96.0% ± 1.9 (5 seeds)` -> `96.0 ± 1.9`; `1.063 ± 0.050 (5 seeds)` -> `1.063 ± 0.050`."""
     return cell.split(" (")[0].replace("%", "")
 
 
@@ -87,7 +96,7 @@ def main():
         "by seed (results/val-seven.md). Paper: ACR-TD3 99.00 / 98.00 / 96.67 %."
     )
     for suffix, what, seven_heading in BUDGETS:
-        reference = "ACR-TD3" + suffix
+        reference = RECIPE + suffix
         if reference not in success:
             continue
         seven = rows(section(f"{root}/val-seven.md", seven_heading, required=False))

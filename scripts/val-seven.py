@@ -30,6 +30,9 @@ RECIPE = "ACR-TD3"
 BUDGET_SUFFIX = " budget-1200k"
 # Labels of the runs at twice that budget, 2.4M steps (rounds 16 and 17).
 DOUBLED_SUFFIX = " budget-2400k"
+# The headings of the per-budget tables (scripts/headline.py finds them by these).
+BUDGET_TITLE = "At the recipe's budget (1.2M steps)"
+DOUBLED_TITLE = "At twice the budget (2.4M steps)"
 # Recipes judged against the recipe at its 1.2M budget, not against 600k (results/navigation.md):
 # the 1.2M budget's update count on 600k steps (round 15: updates or data), and twice the budget.
 AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k"]
@@ -144,7 +147,7 @@ def main():
     table(runs, RECIPE, order)
     # The recipe's budget (adopted in round 13, the headline's since round 14): every algorithm at
     # 1.2M against ACR-TD3 at 1.2M.
-    budget_table(runs, order, BUDGET_SUFFIX, "At the recipe's budget (1.2M steps)",
+    budget_table(runs, order, BUDGET_SUFFIX, BUDGET_TITLE,
                  "the recipe at 1.2M steps (configs/nav.toml), the headline's budget")
     reference = RECIPE + BUDGET_SUFFIX
     against = [l for l in AGAINST_BUDGET if l in runs]
@@ -159,7 +162,7 @@ def main():
         table(runs, reference, [reference] + against)
     # Round 17: every algorithm at twice the budget against ACR-TD3 there (the comparison the
     # headline would move to), and each algorithm at 2.4M against itself at 1.2M.
-    budget_table(runs, order, DOUBLED_SUFFIX, "At twice the budget (2.4M steps)",
+    budget_table(runs, order, DOUBLED_SUFFIX, DOUBLED_TITLE,
                  "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml)")
     doubled = [l for l in order if l.endswith(DOUBLED_SUFFIX)]
     doubled_ref = RECIPE + DOUBLED_SUFFIX
