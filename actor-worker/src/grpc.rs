@@ -1,6 +1,9 @@
 //! The actor's gRPC clients: the `Replay.Insert` stream with per-batch acknowledgements, the
 //! `Policy.Watch` stream into [`PolicySlot`], and the reports to the learner (whose answer is
-//! the active-actor count the pacing divides by). Each reconnects with backoff until `stop`.
+//! the active-actor count the pacing divides by). Each reconnects with backoff until `stop`;
+//! the insert stream first asks the replay-server's `Info` for the transition shape it stores,
+//! and a shape other than this actor's stops the actor with an error naming both (retrying
+//! could never succeed).
 
 use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
@@ -9,12 +12,14 @@ use std::time::Duration;
 
 use acrnav_ops::client::pause;
 use acrnav_ops::connect::{ClientError, Connector};
-use acrnav_proto::v1::{ActorReport, TransitionBatch, WatchPolicyRequest};
+use acrnav_proto::v1::{ActorReport, ReplayInfoRequest, TransitionBatch, WatchPolicyRequest};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, warn};
 
+use crate::collector::ACT_DIM;
+use crate::error::ActorError;
 use crate::stats::WorkerStats;
 
 /// The newest policy received over gRPC, waiting for the collection thread.
@@ -37,13 +42,18 @@ fn connected<T>(addr: &str, made: Result<T, ClientError>) -> Option<T> {
     }
 }
 
+/// Streams the collection thread's batches (`rx`, of `obs_dim`-float observations) to the
+/// replay-server at `addr` until `stop` or the collector's end. On every (re)connect it first
+/// checks the replay-server's shape (`Replay.Info`): a mismatch cancels `stop` and is returned,
+/// so the actor ends with that error instead of having each batch refused forever.
 pub(crate) async fn grpc_insert_loop(
     security: Arc<acrnav_ops::Security>,
     addr: String,
+    obs_dim: usize,
     mut rx: mpsc::Receiver<TransitionBatch>,
     stats: Arc<WorkerStats>,
     stop: CancellationToken,
-) {
+) -> Result<(), ActorError> {
     let connector = Connector::new(security).until(stop.clone());
     let mut first = true;
     'connect: loop {
@@ -54,8 +64,29 @@ pub(crate) async fn grpc_insert_loop(
                     .dropped
                     .fetch_add(u64::from(b.count), Ordering::Relaxed);
             }
-            return;
+            return Ok(());
         };
+        match client.info(ReplayInfoRequest {}).await {
+            Ok(info) => {
+                let info = info.into_inner();
+                if let Err(source) = acrnav_proto::validate::dims(
+                    obs_dim as u64,
+                    ACT_DIM as u64,
+                    info.obs_dim as usize,
+                    info.act_dim as usize,
+                ) {
+                    stop.cancel();
+                    return Err(ActorError::Layout {
+                        addr,
+                        replay_obs_dim: info.obs_dim,
+                        replay_act_dim: info.act_dim,
+                        source,
+                    });
+                }
+            }
+            // The insert stream below meets the same failure and retries.
+            Err(status) => debug!(%addr, %status, "replay-server info unavailable"),
+        }
         if !first {
             stats.reconnects.fetch_add(1, Ordering::Relaxed);
         }
@@ -64,7 +95,7 @@ pub(crate) async fn grpc_insert_loop(
         let mut in_flight: VecDeque<(u64, u32)> = VecDeque::new();
         // Send the first batch before opening the stream so the call has something to carry.
         let Some(firstb) = rx.recv().await else {
-            return;
+            return Ok(());
         };
         in_flight.push_back((firstb.seq, firstb.count));
         let _ = tx.send(firstb).await;
@@ -111,7 +142,7 @@ pub(crate) async fn grpc_insert_loop(
                         }
                     }
                     Ok(None) => {
-                        if tx.is_none() { return; }
+                        if tx.is_none() { return Ok(()); }
                         warn!(%addr, "replay-server closed the insert stream; reconnecting");
                         drop_in_flight(&stats, &mut in_flight);
                         continue 'connect;
@@ -119,7 +150,7 @@ pub(crate) async fn grpc_insert_loop(
                     Err(status) => {
                         warn!(%addr, %status, "insert stream failed; reconnecting");
                         drop_in_flight(&stats, &mut in_flight);
-                        if tx.is_none() { return; }
+                        if tx.is_none() { return Ok(()); }
                         pause(&stop, Duration::from_millis(200)).await;
                         continue 'connect;
                     }

@@ -6,7 +6,9 @@
 //! stream, the policy watch stream, the reports to the learner and the monitoring server.
 //!
 //! Clients use `acrnav-ops`: TLS (`--tls-ca`) and the shared token, connect timeouts, backoff
-//! and HTTP/2 keep-alive; a refused token is logged as an error and retried every 5 s.
+//! and HTTP/2 keep-alive; a refused token is logged as an error and retried every 5 s. A
+//! replay-server that stores another transition shape (its `Info`) stops the actor with
+//! [`ActorError::Layout`], which [`run`] returns.
 
 use std::future::Future;
 use std::sync::Arc;
@@ -79,11 +81,12 @@ pub async fn run(
     info!(%actor_id, ?transport, monitor_addr = %serving.addr(), envs = cfg.distributed.envs_per_actor, "actor-worker starting");
 
     let limits = ShmLimits::for_actors(config.max_actors);
-    let (batch_tx, grpc_tasks) = if transport == Transport::Grpc {
+    let (batch_tx, insert, watch) = if transport == Transport::Grpc {
         let (tx, rx) = mpsc::channel::<TransitionBatch>(4);
         let insert = tokio::spawn(grpc_insert_loop(
             security.clone(),
             config.replay.clone(),
+            cfg.layout().obs_dim(),
             rx,
             stats.clone(),
             stop.clone(),
@@ -96,9 +99,9 @@ pub async fn run(
             stats.clone(),
             stop.clone(),
         ));
-        (Some(tx), vec![insert, watch])
+        (Some(tx), Some(insert), Some(watch))
     } else {
-        (None, Vec::new())
+        (None, None, None)
     };
     let report = tokio::spawn(report_loop(
         security.clone(),
@@ -171,7 +174,14 @@ pub async fn run(
         reason: "it panicked".into(),
     })?;
     debug!(%actor_id, "collection thread joined");
-    for t in grpc_tasks {
+    // A refusal the insert stream stopped on (it cancelled `stop`) is the actor's error.
+    let mut refused = Ok(());
+    if let Some(t) = insert
+        && let Ok(Ok(Err(e))) = tokio::time::timeout(FLUSH_GRACE, t).await
+    {
+        refused = Err(e);
+    }
+    if let Some(t) = watch {
         let _ = tokio::time::timeout(FLUSH_GRACE, t).await;
     }
     let _ = report.await;
@@ -186,6 +196,7 @@ pub async fn run(
         dropped = stats.dropped.load(Ordering::Relaxed),
         "actor-worker stopped"
     );
+    refused?;
     collected?;
     Ok(served?)
 }

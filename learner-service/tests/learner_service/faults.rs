@@ -105,8 +105,9 @@ fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
 }
 
 /// The learner killed with SIGKILL: the restarted learner resumes from its last checkpoint
-/// with the same update count, optimiser step counts and policy version, republishes that
-/// version, and goes on. Lost: the updates since the last checkpoint (`--checkpoint-every-s`).
+/// on the same address with the same update count, optimiser step counts and policy version,
+/// republishes that version, and goes on; the actor follows it past the newest version it held.
+/// Lost: the updates since the last checkpoint (`--checkpoint-every-s`).
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -140,6 +141,13 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
         .block_on(stats(&learner_addr))
         .map_or(0.0, |l| get(&l, "updates_total"));
     learner.kill();
+    // Past this point only the restarted learner can move the actor's policy on (give a policy
+    // that was on its way a moment to arrive).
+    std::thread::sleep(Duration::from_millis(500));
+    let actor_version_at_kill = get(
+        &rt.block_on(stats(&actor_addr)).expect("actor"),
+        "policy_version",
+    );
     // The kill may land inside a checkpoint's swap: read the set a restart would use (the newest
     // complete one, `learner/` or `learner.old/`), as the learner does.
     let ck = acrnav_learner::fsio::CheckpointDir::new(d.join("run/learner"), "learner.json")
@@ -160,9 +168,14 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
         "agent.json and learner.json are from different checkpoints"
     );
 
+    // On the address the actor knows (a Service's, in a cluster).
     restart_addr_file(d, "learner.addr");
+    let largs = with(largs, "--listen", &learner_addr);
     let mut learner = Proc::spawn("learner", &largs, d, "learner-restarted");
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
+    assert_eq!(
+        wait_addr(&d.join("learner.addr"), &mut learner),
+        learner_addr
+    );
     let s = rt.block_on(stats(&learner_addr)).expect("stats");
     assert_eq!(get(&s, "resumed_updates"), updates);
     assert_eq!(get(&s, "resumed_policy_version"), version);
@@ -182,7 +195,10 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
             assert!(learner.alive() && actor.alive());
             let l = rt.block_on(stats(&learner_addr)).expect("learner");
             let a = rt.block_on(stats(&actor_addr)).expect("actor");
-            get(&l, "updates_total") >= updates + 10.0 && get(&a, "policy_version") > version
+            // The restarted learner republishes from the checkpoint's version on, and the
+            // actor takes the first version above the one it holds.
+            get(&l, "updates_total") >= updates + 10.0
+                && get(&a, "policy_version") > version.max(actor_version_at_kill)
         },
     );
     eprintln!(
