@@ -37,21 +37,8 @@ pub enum ActorError {
     },
     /// The replay-server stores transitions of another shape than this actor makes: every
     /// batch would be refused, so the actor stops instead of retrying.
-    #[error(
-        "the replay-server at {addr} stores transitions with obs_dim {replay_obs_dim} and act_dim \
-         {replay_act_dim}, and this actor's are not of that shape ({source}): start the \
-         replay-server with the --obs-dim of the actors' config (its observation layout)"
-    )]
-    Layout {
-        /// The replay-server's address.
-        addr: String,
-        /// The observation width the replay-server stores.
-        replay_obs_dim: u32,
-        /// The action width the replay-server stores.
-        replay_act_dim: u32,
-        /// Which dimension differs: this actor's value, and the replay-server's.
-        source: acrnav_proto::ValidationError,
-    },
+    #[error(transparent)]
+    Layout(acrnav_ops::connect::ShapeMismatch),
     /// TLS, the token, a listener or the monitoring server failed.
     #[error(transparent)]
     Ops(#[from] OpsError),

@@ -1,9 +1,9 @@
 //! The actor's gRPC clients: the `Replay.Insert` stream with per-batch acknowledgements, the
 //! `Policy.Watch` stream into [`PolicySlot`], and the reports to the learner (whose answer is
 //! the active-actor count the pacing divides by). Each reconnects with backoff until `stop`;
-//! the insert stream first asks the replay-server's `Info` for the transition shape it stores,
-//! and a shape other than this actor's stops the actor with an error naming both (retrying
-//! could never succeed).
+//! the insert stream first asks the replay-server for the transition shape it stores
+//! ([`check_replay_shape`]), and a shape other than this actor's stops the actor with an error
+//! naming both (retrying could never succeed).
 
 use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
@@ -11,8 +11,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use acrnav_ops::client::pause;
-use acrnav_ops::connect::{ClientError, Connector};
-use acrnav_proto::v1::{ActorReport, ReplayInfoRequest, TransitionBatch, WatchPolicyRequest};
+use acrnav_ops::connect::{ClientError, Connector, check_replay_shape};
+use acrnav_proto::v1::{ActorReport, TransitionBatch, WatchPolicyRequest};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
@@ -44,7 +44,7 @@ fn connected<T>(addr: &str, made: Result<T, ClientError>) -> Option<T> {
 
 /// Streams the collection thread's batches (`rx`, of `obs_dim`-float observations) to the
 /// replay-server at `addr` until `stop` or the collector's end. On every (re)connect it first
-/// checks the replay-server's shape (`Replay.Info`): a mismatch cancels `stop` and is returned,
+/// checks the replay-server's shape ([`check_replay_shape`]): a mismatch cancels `stop` and is returned,
 /// so the actor ends with that error instead of having each batch refused forever.
 pub(crate) async fn grpc_insert_loop(
     security: Arc<acrnav_ops::Security>,
@@ -66,26 +66,9 @@ pub(crate) async fn grpc_insert_loop(
             }
             return Ok(());
         };
-        match client.info(ReplayInfoRequest {}).await {
-            Ok(info) => {
-                let info = info.into_inner();
-                if let Err(source) = acrnav_proto::validate::dims(
-                    obs_dim as u64,
-                    ACT_DIM as u64,
-                    info.obs_dim as usize,
-                    info.act_dim as usize,
-                ) {
-                    stop.cancel();
-                    return Err(ActorError::Layout {
-                        addr,
-                        replay_obs_dim: info.obs_dim,
-                        replay_act_dim: info.act_dim,
-                        source,
-                    });
-                }
-            }
-            // The insert stream below meets the same failure and retries.
-            Err(status) => debug!(%addr, %status, "replay-server info unavailable"),
+        if let Err(e) = check_replay_shape(&mut client, &addr, "actor", obs_dim, ACT_DIM).await {
+            stop.cancel();
+            return Err(ActorError::Layout(e));
         }
         if !first {
             stats.reconnects.fetch_add(1, Ordering::Relaxed);

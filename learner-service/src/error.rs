@@ -49,6 +49,10 @@ pub enum LearnerServiceError {
     /// TLS, the token, a listener or the gRPC server failed.
     #[error(transparent)]
     Ops(#[from] OpsError),
+    /// The replay-server stores transitions of another shape than the training config's: every
+    /// batch would be of the wrong width, so the learner stops instead of counting them.
+    #[error(transparent)]
+    Layout(acrnav_ops::connect::ShapeMismatch),
     /// A background task or thread panicked or was cancelled.
     #[error("{what} failed: {reason}")]
     Task {

@@ -19,6 +19,10 @@
 //! (`checkpoint_failures_total`); training goes on and the previous checkpoint stays. An
 //! unreadable checkpoint stops the start with the file named, instead of starting over on it.
 //!
+//! Shape: a replay-server that stores another transition shape than the config's (its
+//! `Replay.Info`, asked at every connect of the sampling stream) ends the run with
+//! [`LearnerServiceError::Layout`], naming both.
+//!
 //! Operations (`acrnav-ops`): TLS and the shared token on the server and on the replay client,
 //! Prometheus metrics (`--metrics-listen`), plaintext health for probes (`--health-listen`);
 //! the sampling stream reconnects with backoff, and HTTP/2 keep-alive notices a dead
@@ -163,8 +167,11 @@ pub async fn run(
     let sampler = tokio::spawn(sampler::sample_loop(
         security.clone(),
         config.replay.clone(),
-        cfg.agent.batch_size as u32,
-        cfg.distributed.prefetch,
+        sampler::Sampling {
+            obs_dim: obs_dim as usize,
+            batch_size: cfg.agent.batch_size as u32,
+            prefetch: cfg.distributed.prefetch,
+        },
         batch_tx,
         shared.clone(),
         stop.clone(),
@@ -220,13 +227,17 @@ pub async fn run(
             what: "the update thread",
             reason: "it panicked".into(),
         })?;
-    let _ = sampler.await;
+    let sampled = sampler.await;
     let _ = poller.await;
     info!(
         updates = shared.updates.load(Ordering::Relaxed),
         version = shared.version.load(Ordering::Relaxed),
         "learner stopped"
     );
+    // A replay-server of another transition shape ended the run: that is its error.
+    if let Ok(Err(e)) = sampled {
+        return Err(LearnerServiceError::Layout(e));
+    }
     trained?;
     Ok(served?)
 }

@@ -6,12 +6,12 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use acrnav_ops::client::pause;
-use acrnav_ops::connect::Connector;
+use acrnav_ops::connect::{Connector, ShapeMismatch, check_replay_shape};
 use acrnav_proto::v1::{SampleStreamRequest, SampledBatch, StatsRequest};
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, warn};
 
-use crate::state::{ACTIVE_ACTOR_WINDOW, Inserters, Shared};
+use crate::state::{ACT_DIM, ACTIVE_ACTOR_WINDOW, Inserters, Shared};
 
 /// How often the learner asks the replay-server which actors inserted transitions lately.
 const INSERTERS_POLL: Duration = Duration::from_secs(2);
@@ -68,34 +68,57 @@ pub(crate) async fn inserters_loop(
     }
 }
 
-/// Keeps a `Replay.SampleStream` of `batch_size` batches (`prefetch` in flight) open and hands
-/// each batch to the update thread through `tx`; reconnects with backoff until `stop`.
+/// What the learner samples: batches of `batch_size` transitions of `obs_dim`-float
+/// observations, `prefetch` of them in flight.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Sampling {
+    pub(crate) obs_dim: usize,
+    pub(crate) batch_size: u32,
+    pub(crate) prefetch: u32,
+}
+
+/// Keeps a `Replay.SampleStream` of `sampling`'s batches open and hands each batch to the update
+/// thread through `tx`; reconnects with backoff until `stop`. On every (re)connect it first
+/// checks that the replay-server stores transitions of `sampling.obs_dim` floats
+/// ([`check_replay_shape`]): a mismatch cancels `stop` and is returned, so the learner ends with
+/// that error instead of counting every batch as bad.
 pub(crate) async fn sample_loop(
     security: Arc<acrnav_ops::Security>,
     addr: String,
-    batch_size: u32,
-    prefetch: u32,
+    sampling: Sampling,
     tx: std::sync::mpsc::SyncSender<SampledBatch>,
     shared: Arc<Shared>,
     stop: CancellationToken,
-) {
+) -> Result<(), ShapeMismatch> {
     let connector = Connector::new(security).until(stop.clone());
     while !stop.is_cancelled() {
         let mut client = match connector.replay(&addr).await {
             Ok(c) => c,
             Err(e) if e.is_stopped() => {
                 debug!(%addr, "stopped connecting to the replay-server");
-                return;
+                return Ok(());
             }
             Err(e) => {
                 warn!(%addr, error = %e, "cannot connect to the replay-server");
-                return;
+                return Ok(());
             }
         };
+        if let Err(e) = check_replay_shape(
+            &mut client,
+            &addr,
+            "learner",
+            sampling.obs_dim,
+            ACT_DIM as usize,
+        )
+        .await
+        {
+            stop.cancel();
+            return Err(e);
+        }
         let mut stream = match client
             .sample_stream(SampleStreamRequest {
-                batch_size,
-                prefetch,
+                batch_size: sampling.batch_size,
+                prefetch: sampling.prefetch,
                 max_batches: 0,
             })
             .await
@@ -115,7 +138,7 @@ pub(crate) async fn sample_loop(
         };
         loop {
             let next = tokio::select! {
-                () = stop.cancelled() => return,
+                () = stop.cancelled() => return Ok(()),
                 next = stream.message() => next,
             };
             match next {
@@ -127,7 +150,7 @@ pub(crate) async fn sample_loop(
                     let tx = tx.clone();
                     match tokio::task::spawn_blocking(move || tx.send(b).is_ok()).await {
                         Ok(true) => {}
-                        _ => return,
+                        _ => return Ok(()),
                     }
                 }
                 Ok(None) => break,
@@ -140,4 +163,5 @@ pub(crate) async fn sample_loop(
         }
         pause(&stop, Duration::from_millis(200)).await;
     }
+    Ok(())
 }

@@ -14,11 +14,16 @@
 //!
 //! A service's client loops use [`Connector::new`] with their shared [`Security`] and
 //! [`Connector::until`] with their shutdown token, and no `max_wait`: they retry until stopped.
+//!
+//! [`check_replay_shape`] is what the actor and the learner ask a replay-server before they
+//! insert or sample: a transition shape other than theirs can never work, so it is an error
+//! ([`ShapeMismatch`]) and not a retry.
 
 use std::sync::Arc;
 use std::time::Duration;
 
 use acrnav_proto::MAX_MESSAGE_BYTES;
+use acrnav_proto::v1::ReplayInfoRequest;
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::policy_client::PolicyClient;
 use acrnav_proto::v1::replay_client::ReplayClient;
@@ -136,6 +141,60 @@ impl Connector {
     pub async fn health(&self, addr: &str) -> Result<HealthClient<AuthChannel>, ClientError> {
         Ok(limited!(HealthClient::new(self.channel(addr).await?)))
     }
+}
+
+/// The replay-server stores transitions of another shape than this client makes or learns from:
+/// every batch would be refused (inserting) or of the wrong width (sampling).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the replay-server at {addr} stores transitions with obs_dim {replay_obs_dim} and act_dim \
+     {replay_act_dim}, and this {client}'s are not of that shape ({source}): start the \
+     replay-server with the --obs-dim of the training config (its observation layout)"
+)]
+pub struct ShapeMismatch {
+    /// The replay-server's address.
+    pub addr: String,
+    /// Who asked: `actor` or `learner`.
+    pub client: &'static str,
+    /// The observation width the replay-server stores.
+    pub replay_obs_dim: u32,
+    /// The action width the replay-server stores.
+    pub replay_act_dim: u32,
+    /// Which dimension differs: the client's value, and the replay-server's.
+    pub source: acrnav_proto::ValidationError,
+}
+
+/// Asks the replay-server at `addr` (`Replay.Info`) for the transition shape it stores and
+/// compares it with the `client`'s `obs_dim` and `act_dim`, by the check the server applies to
+/// every batch ([`acrnav_proto::validate::dims`]). An `Info` that fails (an older server, or the
+/// connection lost) is no verdict: `Ok`, and the caller's stream meets whatever is wrong.
+pub async fn check_replay_shape(
+    replay: &mut ReplayClient<AuthChannel>,
+    addr: &str,
+    client: &'static str,
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<(), ShapeMismatch> {
+    let info = match replay.info(ReplayInfoRequest {}).await {
+        Ok(info) => info.into_inner(),
+        Err(status) => {
+            tracing::debug!(%addr, %status, "replay-server info unavailable");
+            return Ok(());
+        }
+    };
+    acrnav_proto::validate::dims(
+        obs_dim as u64,
+        act_dim as u64,
+        info.obs_dim as usize,
+        info.act_dim as usize,
+    )
+    .map_err(|source| ShapeMismatch {
+        addr: addr.to_owned(),
+        client,
+        replay_obs_dim: info.obs_dim,
+        replay_act_dim: info.act_dim,
+        source,
+    })
 }
 
 #[cfg(test)]

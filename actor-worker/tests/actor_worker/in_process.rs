@@ -151,7 +151,7 @@ async fn an_actor_of_another_observation_width_than_the_replay_server_stops_nami
     let err = run_actor(train, &replay, 1_000_000)
         .await
         .expect_err("an actor the replay-server refuses stops with an error");
-    assert!(matches!(err, ActorError::Layout { .. }), "{err:?}");
+    assert!(matches!(err, ActorError::Layout(_)), "{err:?}");
     let text = err.to_string();
     for needle in [
         format!("obs_dim {theirs}"),

@@ -2,11 +2,12 @@
 //! `run`s on port 0 (no binaries, no shared memory): the learner stops by itself at
 //! `--max-updates` with its final checkpoint and policy, the actor swapped in the policies it
 //! published, and every `run` returns `Ok` at its shutdown. And the pacing count: made-up
-//! reporters beside an actor that inserts do not count as active actors.
+//! reporters beside an actor that inserts do not count as active actors. And a learner whose
+//! config does not fit the replay-server's transition shape stops by itself, naming both.
 
 use std::time::Duration;
 
-use acrnav_learner_service::{LearnerArgs, LearnerState};
+use acrnav_learner_service::{LearnerArgs, LearnerServiceError, LearnerState};
 use acrnav_ops::AuthChannel;
 use acrnav_ops::Ops;
 use acrnav_ops::connect::Connector;
@@ -298,4 +299,33 @@ async fn made_up_reporters_do_not_count_as_active_actors() {
         Duration::from_secs(30),
     )
     .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_learner_of_another_observation_width_than_the_replay_server_stops_naming_both() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let cfg = write_config(d, 1).display().to_string();
+    let learner = learner_config(&cfg, &d.join("run"), &run_name("shape"), &[]);
+    let ours = learner.train.layout().obs_dim();
+    let (replay_addr, replay_stop, replay) = start_replay(ours + 80).await;
+    // No --max-updates: only the refusal can end this learner.
+    let (_, _learner_stop, served) = start_learner(learner, replay_addr).await;
+    let err = tokio::time::timeout(Duration::from_secs(120), served)
+        .await
+        .expect("the learner stops by itself")
+        .expect("join")
+        .expect_err("a learner the replay-server's shape does not fit stops with an error");
+    let LearnerServiceError::Layout(mismatch) = &err else {
+        panic!("not a shape error: {err:?}");
+    };
+    assert_eq!(mismatch.client, "learner");
+    assert_eq!(mismatch.replay_obs_dim as usize, ours + 80);
+    let text = err.to_string();
+    assert!(
+        text.contains(&format!("is {ours}, expected {}", ours + 80)) && text.contains("--obs-dim"),
+        "{text}"
+    );
+    let limit = Duration::from_secs(30);
+    stop_and_join("the replay-server", &replay_stop, replay, limit).await;
 }
