@@ -44,8 +44,8 @@ fn connected<T>(addr: &str, made: Result<T, ClientError>) -> Option<T> {
 
 /// Streams the collection thread's batches (`rx`, of `obs_dim`-float observations) to the
 /// replay-server at `addr` until `stop` or the collector's end. On every (re)connect it first
-/// checks the replay-server's shape ([`check_replay_shape`]): a mismatch cancels `stop` and is returned,
-/// so the actor ends with that error instead of having each batch refused forever.
+/// checks the replay-server's shape ([`check_replay_shape`]): a mismatch cancels `stop` and is
+/// returned, so the actor ends with that error instead of having each batch refused forever.
 pub(crate) async fn grpc_insert_loop(
     security: Arc<acrnav_ops::Security>,
     addr: String,
