@@ -12,11 +12,13 @@
 //! version, updates), written as one set through `learner.new/` and `learner.old/`, every step
 //! flushed to disk before the next (`acrnav_learner::fsio::CheckpointDir`: a kill or a power cut
 //! at any point leaves one complete set, which is used); temporary files a crash left behind are
-//! removed at start. A restarted learner loads them, republishes its policy
-//! under the same version, reports what it resumed (`resumed_*` gauges) and continues; what is
+//! removed at start. A restarted learner loads them, republishes its policy (under a version
+//! above every one published before, see `versions`; the same one after a clean stop), reports
+//! what it resumed (`resumed_*` gauges) and continues; what is
 //! lost is the updates since the last checkpoint (`--checkpoint-every-s`, and always at a clean
 //! stop). A failed periodic checkpoint (disk full) is logged and counted
-//! (`checkpoint_failures_total`); training goes on and the previous checkpoint stays. An
+//! (`checkpoint_failures_total`); training goes on and the previous checkpoint stays (a failed
+//! version reservation likewise: that publish is skipped). An
 //! unreadable checkpoint stops the start with the file named, instead of starting over on it.
 //!
 //! Shape: a replay-server that stores another transition shape than the config's (its
@@ -35,7 +37,8 @@
 //! - [`error`]: [`LearnerServiceError`], what `run` and `to_config` return.
 //! - `state`: what the threads and services share; `sampler`: the replay clients (sampling
 //!   stream, inserters poll); `trainer`: the update thread; `checkpoint`: the checkpoint set;
-//!   `service`: the `Policy` and `Monitor` services. Server setup is `acrnav_ops::serve`.
+//!   `service`: the `Policy` and `Monitor` services; `versions`: policy versions that are never
+//!   reused. Server setup is `acrnav_ops::serve`.
 
 pub mod args;
 mod checkpoint;
@@ -44,6 +47,7 @@ mod sampler;
 mod service;
 mod state;
 mod trainer;
+mod versions;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -70,6 +74,7 @@ use crate::error::learner;
 use crate::service::{MonitorService, PolicyService};
 use crate::state::{ACT_DIM, Resumed, Shared};
 use crate::trainer::TrainThread;
+use crate::versions::Versions;
 
 /// Runs the learner on `listener` until `shutdown` completes or `max_updates` is reached;
 /// always ends with a checkpoint and `policy.safetensors`.
@@ -118,22 +123,31 @@ pub async fn run(
     }
     shared.updates.store(state.updates, Ordering::Relaxed);
     shared.batches.store(state.batches, Ordering::Relaxed);
-    shared
-        .version
-        .store(state.policy_version, Ordering::Relaxed);
+    let reserved = versions::load_reserved(&config.out)?;
+    let mut counter = Versions::start(state.policy_version, reserved);
     let (policy_tx, policy_rx) = watch::channel::<Option<Arc<PolicyWeights>>>(None);
     if state.policy_version > 0 {
         let bytes = agent
             .policy_bytes()
             .map_err(learner("serialising the resumed policy"))?;
+        let version = counter.republish(state.policy_version, &config.out)?;
+        if version != state.policy_version {
+            info!(
+                checkpoint = state.policy_version,
+                version, "republished the resumed policy above every version published before"
+            );
+        }
         policy_tx.send_replace(Some(Arc::new(PolicyWeights {
-            version: state.policy_version,
+            version,
             learner_step: state.updates,
             safetensors: bytes,
             obs_dim,
             act_dim: ACT_DIM,
         })));
     }
+    shared
+        .version
+        .store(counter.held().unwrap_or(0), Ordering::Relaxed);
 
     let security = Arc::new(ops.security.clone());
     let stop = CancellationToken::new();
@@ -194,6 +208,7 @@ pub async fn run(
         shm: config
             .shm
             .then(|| (config.run.clone(), ShmLimits::for_actors(config.max_actors))),
+        versions: counter,
         max_updates: config.max_updates,
         checkpoint_every: config.checkpoint_every,
     };

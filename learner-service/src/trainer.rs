@@ -18,6 +18,7 @@ use tracing::{debug, warn};
 use crate::checkpoint::{LEARNER_STATE, checkpoint_dir};
 use crate::error::{LearnerServiceError, learner};
 use crate::state::{ACT_DIM, LearnerState, Shared};
+use crate::versions::{self, Versions};
 
 /// The update thread's metrics, one JSON line per log interval, in the run directory.
 const METRICS_FILE: &str = "learner-metrics.jsonl";
@@ -34,6 +35,8 @@ pub(crate) struct TrainThread {
     pub(crate) batches: std::sync::mpsc::Receiver<SampledBatch>,
     pub(crate) out: PathBuf,
     pub(crate) shm: Option<(String, ShmLimits)>,
+    /// The policy-version counter; the only writer of `shared.version`.
+    pub(crate) versions: Versions,
     pub(crate) max_updates: u64,
     pub(crate) checkpoint_every: Duration,
 }
@@ -123,7 +126,18 @@ impl TrainThread {
             self.record(&stats);
             window.push(stats);
             if updates.is_multiple_of(self.cfg.distributed.publish_every) {
-                self.publish(shm.as_ref())?;
+                match self.publish(shm.as_ref()) {
+                    // The version reservation could not be written (disk full): as with a failed
+                    // checkpoint, training goes on and the actors keep the last version; the
+                    // next publish tries again. Counted with the checkpoint failures.
+                    Err(LearnerServiceError::Fs(e)) => {
+                        self.shared
+                            .checkpoint_failures
+                            .fetch_add(1, Ordering::Relaxed);
+                        warn!(error = %e, "reserving policy versions failed; publish skipped");
+                    }
+                    r => r?,
+                }
             }
             if last_log.elapsed() >= Duration::from_secs(5) {
                 last_log = Instant::now();
@@ -148,6 +162,8 @@ impl TrainThread {
             self.publish(shm.as_ref())?;
         }
         self.checkpoint()?;
+        // The final checkpoint holds the last version: a clean restart republishes it as is.
+        versions::store_reserved(&self.out, self.versions.at_clean_stop())?;
         Ok(())
     }
 
@@ -163,12 +179,13 @@ impl TrainThread {
         l.alpha = s.alpha.or(l.alpha);
     }
 
-    fn publish(&self, shm: Option<&ShmPolicyPublisher>) -> Result<(), LearnerServiceError> {
+    fn publish(&mut self, shm: Option<&ShmPolicyPublisher>) -> Result<(), LearnerServiceError> {
         let bytes = self
             .agent
             .policy_bytes()
             .map_err(learner("serialising the policy"))?;
-        let version = self.shared.version.fetch_add(1, Ordering::Relaxed) + 1;
+        let version = self.versions.advance(&self.out)?;
+        self.shared.version.store(version, Ordering::Relaxed);
         let step = self.shared.updates.load(Ordering::Relaxed);
         if let Some(p) = shm
             && let Err(e) = p.publish(version, step, self.obs_dim as u32, ACT_DIM, &bytes)
@@ -224,7 +241,7 @@ impl TrainThread {
     /// a failure (disk full) leaves the previous checkpoint as it was.
     fn checkpoint(&self) -> Result<(), LearnerServiceError> {
         let state = LearnerState {
-            policy_version: self.shared.version.load(Ordering::Relaxed),
+            policy_version: self.versions.held().unwrap_or(0),
             updates: self.shared.updates.load(Ordering::Relaxed),
             batches: self.shared.batches.load(Ordering::Relaxed),
         };

@@ -105,8 +105,9 @@ fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
 }
 
 /// The learner killed with SIGKILL: the restarted learner resumes from its last checkpoint
-/// on the same address with the same update count, optimiser step counts and policy version,
-/// republishes that version, and goes on; the actor follows it past the newest version it held.
+/// on the same address with the same update count and optimiser step counts, republishes the
+/// checkpoint's weights under a version above every one the killed learner published (versions
+/// are never reused), and goes on; the actor swaps them in and follows.
 /// Lost: the updates since the last checkpoint (`--checkpoint-every-s`).
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint() {
@@ -188,6 +189,15 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
         agent["actor_steps"].as_f64()
     );
     assert!(get(&s, "updates_total") >= updates);
+    // The killed learner published past its checkpoint (every 5 updates, checkpoints every
+    // 0.5 s), and the actor may hold such a version: counting on from the checkpoint's version
+    // would give new weights numbers the actor already holds, so it would keep the dead
+    // learner's policy. The reservation (`policy-versions.json`) puts the resumed weights above.
+    let republished = get(&s, "policy_version");
+    assert!(
+        republished > version && republished > actor_version_at_kill,
+        "resumed weights republished as version {republished}: the checkpoint's is {version}, the actor holds {actor_version_at_kill}"
+    );
     eventually(
         "the restarted learner trains on and the actor follows",
         LIMIT,
@@ -195,14 +205,11 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
             assert!(learner.alive() && actor.alive());
             let l = rt.block_on(stats(&learner_addr)).expect("learner");
             let a = rt.block_on(stats(&actor_addr)).expect("actor");
-            // The restarted learner republishes from the checkpoint's version on, and the
-            // actor takes the first version above the one it holds.
-            get(&l, "updates_total") >= updates + 10.0
-                && get(&a, "policy_version") > version.max(actor_version_at_kill)
+            get(&l, "updates_total") >= updates + 10.0 && get(&a, "policy_version") >= republished
         },
     );
     eprintln!(
-        "learner killed at update >= {updates_before_kill}: resumed at update {updates}, policy version {version}; lost about {} updates (those after the checkpoint)",
+        "learner killed at update >= {updates_before_kill}: resumed at update {updates}, checkpoint version {version}, republished as {republished} (the actor held {actor_version_at_kill}); lost about {} updates (those after the checkpoint)",
         updates_before_kill - updates
     );
     assert!(actor.terminate() && learner.terminate() && replay.terminate());
