@@ -313,9 +313,11 @@ PY
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
     # The headline of results/navigation.md and README.md, read from the tables just written.
     python3 scripts/headline.py results > results/headline.md
-    # The shipped policy: the recipe's ACR-TD3 seed (1.2M steps, round 14) with the best mean
-    # validation success (chosen on the validation worlds, never on env1-3), with its evals.
-    best="$(python3 - "$r"/ablations/budget-1200k-s[0-9]*/eval/val/eval.json <<'PY'
+    # The shipped policy: ACR-TD3 at the headline's budget (2.4M steps, adopted in round 16, the
+    # headline since round 17; before that the recipe's 1.2M seeds, `budget-1200k-s*`), the seed
+    # with the best mean validation success (chosen on the validation worlds, never on env1-3),
+    # with its evals.
+    best="$(python3 - "$r"/ablations/budget-2400k-s[0-9]*/eval/val/eval.json <<'PY'
 import json, sys
 def mean(p):
     res = json.load(open(p))["results"]
@@ -327,7 +329,7 @@ PY
     mkdir -p results/policies/acr-td3-nav
     cp "$best/policy.safetensors" "$best/config.toml" "$best/run.json" results/policies/acr-td3-nav/
     cp -r "$best/eval" results/policies/acr-td3-nav/
-    printf '%s\n' "ACR-TD3, the recipe (configs/nav.toml): the seed with the best mean validation success, from $best." \
+    printf '%s\n' "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml, the recipe at twice its budget; the headline since round 17): the seed with the best mean validation success, from $best." \
       "Evaluate it anywhere: acrnav eval --policy results/policies/acr-td3-nav/policy.safetensors --scenarios env3" \
       > results/policies/acr-td3-nav/README.md
     # The goal-normalisation fix on the paper-protocol policies, without retraining. Skipped with

@@ -4,7 +4,8 @@
 //! when the budget is spent) with final checkpoints, then evaluates the final policy.
 //!
 //! Run directory: `config.toml` (effective), `env.toml` (its simulator part, for `eval`),
-//! `replay/` (replay checkpoint), `learner/` (learner checkpoint), `policy.safetensors`,
+//! `replay/` (replay checkpoint), `learner/` (learner checkpoint), `policy-versions.json` (the
+//! learner's reservation of policy versions, so a restart never reuses one), `policy.safetensors`,
 //! `metrics.jsonl` (one line per second of the progress display), `learner-metrics.jsonl`,
 //! `logs/<component>.log`, `curves.png`, `eval/`.
 //!
