@@ -61,9 +61,9 @@ pub(crate) struct Versions {
 /// The next version, and the reservation to write durably before publishing it (`None` when the
 /// one on disk already covers it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Next {
-    pub(crate) version: u64,
-    pub(crate) reserve: Option<u64>,
+struct Next {
+    version: u64,
+    reserve: Option<u64>,
 }
 
 impl Versions {
@@ -86,14 +86,14 @@ impl Versions {
 
     /// The version after the last one handed out; commit it with [`Versions::commit`] once its
     /// reservation (if any) is on disk.
-    pub(crate) fn next(&self) -> Next {
+    fn next(&self) -> Next {
         let version = self.last + 1;
         let reserve = (version > self.reserved).then(|| self.last + VERSION_BLOCK);
         Next { version, reserve }
     }
 
     /// Records `next` as handed out (its reservation written).
-    pub(crate) fn commit(&mut self, next: Next) {
+    fn commit(&mut self, next: Next) {
         debug_assert_eq!(next.version, self.last + 1, "a stale Next");
         if let Some(r) = next.reserve {
             self.reserved = r;
