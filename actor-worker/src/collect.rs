@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use acrnav_learner::PolicyNet;
 use acrnav_learner::rollout::NStep;
 use acrnav_learner::train::Transport;
+use acrnav_proto::lineage::lineage_label;
 use acrnav_proto::shm::{BatchInfo, ShmLimits, ShmPolicySubscriber, ShmTransitionPublisher};
 use acrnav_proto::v1::{EpisodeSummary, Outcome as PbOutcome, TransitionBatch};
 use acrnav_sim::{EnvConfig, Outcome, Scenario};
@@ -18,7 +19,7 @@ use tracing::warn;
 
 use crate::collector::{ACT_DIM, Collector, PendingBatch};
 use crate::error::{ActorError, learner};
-use crate::grpc::PolicySlot;
+use crate::grpc::{Incoming, PolicySlot};
 use crate::stats::WorkerStats;
 
 /// The update-to-data ratio enforced at the actor.
@@ -40,6 +41,19 @@ impl Pace {
         let actors = if active > 0 { active } else { self.actors };
         let paid = (learner_step as f64 / (self.updates_per_step * actors as f64)) as u64;
         self.warmup / actors + paid + self.max_ahead
+    }
+
+    /// The environment steps to leave out of the pacing from a swap to a policy of a new
+    /// lineage on: a learner that started without its run folder counts its updates from 0, so
+    /// the steps taken for the lost one would keep this actor waiting until the new learner had
+    /// done as many updates, on old transitions only (for good, with the replay-server's rate
+    /// limiter on). All steps but those the new learner's `learner_step` updates paid for are
+    /// left out: the actor may again run `max_ahead` steps ahead, as at any time.
+    pub(crate) fn rebased(&self, env_steps: u64, learner_step: u64, active: u64) -> u64 {
+        let paid = self
+            .allowed(learner_step, active)
+            .saturating_sub(self.max_ahead);
+        env_steps.saturating_sub(paid)
     }
 }
 
@@ -116,6 +130,8 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
         }
     };
     let mut policy: Option<PolicyNet> = None;
+    // Steps taken for an earlier lineage, left out of the pacing (`Pace::rebased`).
+    let mut paced_from = 0u64;
     let mut seq = 0u64;
     let mut last_policy_poll = Instant::now() - Duration::from_secs(1);
     while !a.stop.is_cancelled() {
@@ -124,7 +140,11 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
             Some(sub) if last_policy_poll.elapsed() >= Duration::from_millis(5) => {
                 last_policy_poll = Instant::now();
                 match sub.latest() {
-                    Ok(p) => p.map(|(h, bytes)| (h.version, h.learner_step, bytes)),
+                    Ok(p) => p.map(|(h, bytes)| Incoming {
+                        id: h.id(),
+                        learner_step: h.learner_step,
+                        bytes,
+                    }),
                     Err(e) => {
                         warn!(error = %e, "reading the policy service failed");
                         None
@@ -134,9 +154,15 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
             Some(_) => None,
             None => a.slot.latest.lock().expect("slot").take(),
         };
-        if let Some((version, step, bytes)) = incoming
-            && version > a.stats.policy_version.load(Ordering::Relaxed)
+        let held = a.stats.policy_id();
+        if let Some(Incoming {
+            id,
+            learner_step: step,
+            bytes,
+        }) = incoming
+            && id.supersedes(&held)
         {
+            let version = id.version;
             {
                 match PolicyNet::from_bytes(&bytes, &format!("policy v{version}")).and_then(|p| {
                     if p.layout().obs_dim() == a.obs_dim {
@@ -151,6 +177,20 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
                 }) {
                     Ok(p) => {
                         policy = Some(p);
+                        if held.lineage != 0 && id.lineage != held.lineage {
+                            paced_from = a.pace.rebased(
+                                collector.env_steps(),
+                                step,
+                                a.stats.active_actors.load(Ordering::Relaxed),
+                            );
+                            warn!(
+                                held = %lineage_label(held.lineage),
+                                new = %lineage_label(id.lineage),
+                                version,
+                                "the learner started a new lineage (its run folder was lost or replaced): following it"
+                            );
+                        }
+                        a.stats.policy_lineage.store(id.lineage, Ordering::Relaxed);
                         a.stats.policy_version.store(version, Ordering::Relaxed);
                         a.stats.learner_step.store(step, Ordering::Relaxed);
                         a.stats.policy_updates.fetch_add(1, Ordering::Relaxed);
@@ -165,7 +205,7 @@ pub(crate) fn collection_loop(a: &LoopArgs) -> Result<(), ActorError> {
         // Pacing.
         let learner_step = a.stats.learner_step.load(Ordering::Relaxed);
         let active = a.stats.active_actors.load(Ordering::Relaxed);
-        if collector.env_steps() >= a.pace.allowed(learner_step, active) {
+        if collector.env_steps() - paced_from >= a.pace.allowed(learner_step, active) {
             a.stats.paced_waits.fetch_add(1, Ordering::Relaxed);
             std::thread::sleep(Duration::from_millis(2));
             continue;
@@ -307,5 +347,27 @@ mod tests {
             ..p
         };
         assert_eq!(off.allowed(0, 0), u64::MAX);
+        assert_eq!(off.rebased(50_000, 0, 0), 0);
+    }
+
+    #[test]
+    fn a_new_lineage_lets_the_actor_run_ahead_of_the_new_learner_again() {
+        let p = Pace {
+            warmup: 10_000,
+            updates_per_step: 0.5,
+            actors: 2,
+            max_ahead: 100,
+        };
+        // The lost learner had paid for 50 000 steps of this actor; the new one has done 100
+        // updates (100 steps' worth). Counted as before, the actor would wait for 44 900.
+        let env_steps = 50_000;
+        assert!(env_steps >= p.allowed(100, 0));
+        let from = p.rebased(env_steps, 100, 0);
+        assert_eq!(env_steps - from, p.allowed(100, 0) - p.max_ahead);
+        assert!(env_steps - from < p.allowed(100, 0), "the actor may step");
+        // It waits again once it is max_ahead steps ahead of the new learner.
+        assert_eq!(env_steps + p.max_ahead - from, p.allowed(100, 0));
+        // An actor behind the new learner loses nothing.
+        assert_eq!(p.rebased(10, 100, 0), 0);
     }
 }

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use acrnav_ops::client::pause;
 use acrnav_ops::connect::{ClientError, Connector, check_replay_shape};
+use acrnav_proto::PolicyId;
 use acrnav_proto::v1::{ActorReport, TransitionBatch, WatchPolicyRequest};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -22,10 +23,18 @@ use crate::collector::ACT_DIM;
 use crate::error::ActorError;
 use crate::stats::WorkerStats;
 
+/// A policy received, over gRPC or shared memory, for the collection thread to swap in.
+#[derive(Debug)]
+pub(crate) struct Incoming {
+    pub(crate) id: PolicyId,
+    pub(crate) learner_step: u64,
+    pub(crate) bytes: Vec<u8>,
+}
+
 /// The newest policy received over gRPC, waiting for the collection thread.
 #[derive(Debug, Default)]
 pub(crate) struct PolicySlot {
-    pub(crate) latest: Mutex<Option<(u64, u64, Vec<u8>)>>,
+    pub(crate) latest: Mutex<Option<Incoming>>,
 }
 
 /// `made`, or `None` when the loop should end: on stop, or when the address or TLS settings are
@@ -167,11 +176,12 @@ pub(crate) async fn grpc_watch_loop(
             stats.reconnects.fetch_add(1, Ordering::Relaxed);
         }
         first = false;
-        let after = stats.policy_version.load(Ordering::Relaxed);
+        let held = stats.policy_id();
         let mut stream = match client
             .watch(WatchPolicyRequest {
-                after_version: after,
+                after_version: held.version,
                 actor_id: actor_id.clone(),
+                lineage: held.lineage,
             })
             .await
         {
@@ -191,7 +201,11 @@ pub(crate) async fn grpc_watch_loop(
             tokio::select! {
                 m = stream.message() => match m {
                     Ok(Some(p)) => {
-                        *slot.latest.lock().expect("slot") = Some((p.version, p.learner_step, p.safetensors));
+                        *slot.latest.lock().expect("slot") = Some(Incoming {
+                            id: p.id(),
+                            learner_step: p.learner_step,
+                            bytes: p.safetensors,
+                        });
                     }
                     Ok(None) | Err(_) => break,
                 },

@@ -1,6 +1,8 @@
 //! `acrnav-actor-worker`: one actor process of the distributed run. It steps `M` environments of
 //! the training scenario with the current policy (tch, CPU) plus exploration noise, sends the
-//! transitions to the replay-server, and swaps in every new policy version the learner publishes.
+//! transitions to the replay-server, and swaps in every new policy version the learner publishes
+//! (and every policy of a new lineage, from a learner that lost its run folder:
+//! `acrnav_proto::PolicyId::supersedes`).
 //!
 //! Transports: iceoryx2 shared memory (same host, zero copy: rows are written straight into the
 //! loaned segment) or gRPC (a bidirectional `Replay.Insert` stream with per-batch
@@ -11,7 +13,8 @@
 //! by every policy version) as the clock: it may run `warmup/actors` random steps, then
 //! `learner_step / (updates_per_step · actors)` steps plus `max_ahead_steps`. A stalled learner
 //! therefore pauses collection instead of filling the buffer with stale experience, and the run
-//! trains at the same update-to-data ratio as the in-process `acrnav train`.
+//! trains at the same update-to-data ratio as the in-process `acrnav train`. A policy of a new
+//! lineage restarts the clock: the steps taken for the lost learner no longer count.
 //!
 //! Faults: every connection is retried with exponential backoff; a batch that could not be sent
 //! is counted (`dropped_transitions_total`) and dropped, never retried into a duplicate.

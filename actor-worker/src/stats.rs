@@ -6,6 +6,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
+use acrnav_proto::PolicyId;
+use acrnav_proto::lineage::{LINEAGE_LABEL, lineage_label};
 use acrnav_proto::v1::monitor_server::Monitor;
 use acrnav_proto::v1::{Stats, StatsRequest};
 use acrnav_sim::Outcome;
@@ -31,6 +33,8 @@ pub struct WorkerStats {
     pub bad_policies: AtomicU64,
     /// Current policy version (0 = random actions).
     pub policy_version: AtomicU64,
+    /// The lineage of the current policy (0 = none: random actions).
+    pub policy_lineage: AtomicU64,
     /// Learner updates at the current policy.
     pub learner_step: AtomicU64,
     /// Reconnections of the gRPC streams.
@@ -51,6 +55,14 @@ pub struct WorkerStats {
 }
 
 impl WorkerStats {
+    /// The policy held (written by the collection thread only).
+    pub(crate) fn policy_id(&self) -> PolicyId {
+        PolicyId {
+            lineage: self.policy_lineage.load(Ordering::Relaxed),
+            version: self.policy_version.load(Ordering::Relaxed),
+        }
+    }
+
     pub(crate) fn record_episode(&self, outcome: Outcome, spinning: bool) {
         self.episodes.fetch_add(1, Ordering::Relaxed);
         match outcome {
@@ -133,6 +145,10 @@ impl Monitor for MonitorService {
             labels: [
                 ("transport".to_owned(), self.transport.clone()),
                 ("algo".to_owned(), self.algo.clone()),
+                (
+                    LINEAGE_LABEL.to_owned(),
+                    lineage_label(s.policy_lineage.load(Ordering::Relaxed)),
+                ),
             ]
             .into_iter()
             .collect(),

@@ -14,7 +14,9 @@
 //! at any point leaves one complete set, which is used); temporary files a crash left behind are
 //! removed at start. A restarted learner loads them, republishes its policy (under a version
 //! above every one published before, see `versions`; the same one after a clean stop), reports
-//! what it resumed (`resumed_*` gauges) and continues; what is
+//! what it resumed (`resumed_*` gauges) and continues; a learner started without its run folder
+//! (lost) starts a new lineage, whose policies the actors take although their versions count
+//! from 1 again (`acrnav_proto::PolicyId`); what is
 //! lost is the updates since the last checkpoint (`--checkpoint-every-s`, and always at a clean
 //! stop). A failed periodic checkpoint (disk full) is logged and counted
 //! (`checkpoint_failures_total`); training goes on and the previous checkpoint stays (a failed
@@ -123,8 +125,8 @@ pub async fn run(
     }
     shared.updates.store(state.updates, Ordering::Relaxed);
     shared.batches.store(state.batches, Ordering::Relaxed);
-    let reserved = versions::load_reserved(&config.out)?;
-    let mut counter = Versions::start(state.policy_version, reserved);
+    let stored = versions::load(&config.out)?;
+    let mut counter = Versions::start(state.policy_version, stored);
     let (policy_tx, policy_rx) = watch::channel::<Option<Arc<PolicyWeights>>>(None);
     if state.policy_version > 0 {
         let bytes = agent
@@ -143,6 +145,7 @@ pub async fn run(
             safetensors: bytes,
             obs_dim,
             act_dim: ACT_DIM,
+            lineage: counter.lineage(),
         })));
     }
     shared
@@ -159,6 +162,7 @@ pub async fn run(
         shared: shared.clone(),
         started: Instant::now(),
         algo: cfg.algo.name().to_owned(),
+        lineage: counter.lineage(),
     };
     let mut serving = Serving::start(
         &mut ops,

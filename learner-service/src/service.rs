@@ -6,6 +6,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
+use acrnav_proto::PolicyId;
+use acrnav_proto::lineage::{LINEAGE_LABEL, lineage_label};
 use acrnav_proto::v1::monitor_server::Monitor;
 use acrnav_proto::v1::policy_server::Policy;
 use acrnav_proto::v1::{
@@ -47,13 +49,17 @@ impl Policy for PolicyService {
         let mut rx = self.latest.clone();
         let (tx, out) = mpsc::channel(2);
         tokio::spawn(async move {
-            let mut sent = req.after_version;
+            // An actor of another lineage (or of none) gets the latest at once.
+            let mut sent = PolicyId {
+                lineage: req.lineage,
+                version: req.after_version,
+            };
             loop {
                 let w = rx.borrow_and_update().clone();
                 if let Some(w) = w
-                    && w.version > sent
+                    && w.id().supersedes(&sent)
                 {
-                    sent = w.version;
+                    sent = w.id();
                     if tx.send(Ok((*w).clone())).await.is_err() {
                         return;
                     }
@@ -118,6 +124,8 @@ pub(crate) struct MonitorService {
     pub(crate) shared: Arc<Shared>,
     pub(crate) started: Instant,
     pub(crate) algo: String,
+    /// The run folder's lineage, which every policy of this learner carries.
+    pub(crate) lineage: u64,
 }
 
 #[tonic::async_trait]
@@ -199,9 +207,12 @@ impl Monitor for MonitorService {
             uptime_s: up,
             counters,
             gauges,
-            labels: [("algo".to_owned(), self.algo.clone())]
-                .into_iter()
-                .collect(),
+            labels: [
+                ("algo".to_owned(), self.algo.clone()),
+                (LINEAGE_LABEL.to_owned(), lineage_label(self.lineage)),
+            ]
+            .into_iter()
+            .collect(),
             actors,
         }))
     }

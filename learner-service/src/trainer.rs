@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use acrnav_learner::fsio;
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, TensorBatch, UpdateStats};
-use acrnav_proto::shm::{ShmLimits, ShmPolicyPublisher};
+use acrnav_proto::shm::{ShmLimits, ShmPolicyHeader, ShmPolicyPublisher};
 use acrnav_proto::v1::{PolicyWeights, SampledBatch};
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
@@ -18,7 +18,7 @@ use tracing::{debug, warn};
 use crate::checkpoint::{LEARNER_STATE, checkpoint_dir};
 use crate::error::{LearnerServiceError, learner};
 use crate::state::{ACT_DIM, LearnerState, Shared};
-use crate::versions::{self, Versions};
+use crate::versions::Versions;
 
 /// The update thread's metrics, one JSON line per log interval, in the run directory.
 const METRICS_FILE: &str = "learner-metrics.jsonl";
@@ -51,13 +51,7 @@ impl TrainThread {
         if let Some(p) = &shm
             && let Some(w) = current
         {
-            p.publish(
-                w.version,
-                w.learner_step,
-                w.obs_dim,
-                w.act_dim,
-                &w.safetensors,
-            )?;
+            p.publish(shm_header(&w), &w.safetensors)?;
         }
         let metrics_path = self.out.join(METRICS_FILE);
         let mut metrics = std::fs::OpenOptions::new()
@@ -163,7 +157,7 @@ impl TrainThread {
         }
         self.checkpoint()?;
         // The final checkpoint holds the last version: a clean restart republishes it as is.
-        versions::store_reserved(&self.out, self.versions.at_clean_stop())?;
+        self.versions.store_at_clean_stop(&self.out)?;
         Ok(())
     }
 
@@ -186,19 +180,20 @@ impl TrainThread {
             .map_err(learner("serialising the policy"))?;
         let version = self.versions.advance(&self.out)?;
         self.shared.version.store(version, Ordering::Relaxed);
-        let step = self.shared.updates.load(Ordering::Relaxed);
-        if let Some(p) = shm
-            && let Err(e) = p.publish(version, step, self.obs_dim as u32, ACT_DIM, &bytes)
-        {
-            warn!(error = %e, "publishing the policy over shared memory failed");
-        }
-        self.policy_tx.send_replace(Some(Arc::new(PolicyWeights {
+        let w = PolicyWeights {
             version,
-            learner_step: step,
+            learner_step: self.shared.updates.load(Ordering::Relaxed),
             safetensors: bytes,
             obs_dim: self.obs_dim as u32,
             act_dim: ACT_DIM,
-        })));
+            lineage: self.versions.lineage(),
+        };
+        if let Some(p) = shm
+            && let Err(e) = p.publish(shm_header(&w), &w.safetensors)
+        {
+            warn!(error = %e, "publishing the policy over shared memory failed");
+        }
+        self.policy_tx.send_replace(Some(Arc::new(w)));
         Ok(())
     }
 
@@ -267,5 +262,16 @@ impl TrainThread {
         self.shared.checkpoints.fetch_add(1, Ordering::Relaxed);
         debug!(updates = state.updates, "checkpoint written");
         Ok(())
+    }
+}
+
+/// The shared-memory header of a published policy.
+fn shm_header(w: &PolicyWeights) -> ShmPolicyHeader {
+    ShmPolicyHeader {
+        version: w.version,
+        learner_step: w.learner_step,
+        lineage: w.lineage,
+        obs_dim: w.obs_dim,
+        act_dim: w.act_dim,
     }
 }

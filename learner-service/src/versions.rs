@@ -17,9 +17,15 @@
 //! unclean restart. A clean stop shrinks the reservation to the last version (it is then also
 //! the checkpoint's), so a clean restart republishes the same weights under the same version.
 //!
+//! The file also names the run folder's *lineage*, a random id drawn when a start finds none
+//! and written durably before anything is published. Every policy carries it
+//! ([`acrnav_proto::PolicyId`]): a learner that starts without its folder (lost with its
+//! volume) draws a new lineage and counts from 1 again, and actors swap its policies in
+//! although their versions are lower than the ones they hold.
+//!
 //! # Layout
 //! - [`Versions`]: the pure counter, its invariant and its tests.
-//! - [`load_reserved`] / [`store_reserved`]: the file.
+//! - [`load`] / [`store_reserved`]: the file.
 
 use std::path::{Path, PathBuf};
 
@@ -42,6 +48,19 @@ pub(crate) const VERSION_BLOCK: u64 = 1024;
 struct Reservation {
     /// No version published from this run folder exceeds this.
     reserved: u64,
+    /// The run folder's lineage (never 0); absent in a file written before lineages, and then
+    /// drawn by the next start.
+    #[serde(default)]
+    lineage: Option<u64>,
+}
+
+/// What a start reads from the run folder: see [`load`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Stored {
+    /// The reservation (0 without a file).
+    pub(crate) reserved: u64,
+    /// The lineage, on disk before [`load`] returns.
+    pub(crate) lineage: u64,
 }
 
 /// The learner's policy-version counter.
@@ -56,6 +75,7 @@ pub(crate) struct Versions {
     last: u64,
     reserved: u64,
     held: bool,
+    lineage: u64,
 }
 
 /// The next version, and the reservation to write durably before publishing it (`None` when the
@@ -67,21 +87,27 @@ struct Next {
 }
 
 impl Versions {
-    /// A start whose file holds `reserved` (0 without one) and whose checkpoint's version is
-    /// `checkpoint` (0 without one; its weights are then republished with
-    /// [`Versions::republish`]).
-    pub(crate) fn start(checkpoint: u64, reserved: u64) -> Self {
-        let last = checkpoint.max(reserved);
+    /// A start whose file holds `stored` and whose checkpoint's version is `checkpoint` (0
+    /// without one; its weights are then republished with [`Versions::republish`]).
+    pub(crate) fn start(checkpoint: u64, stored: Stored) -> Self {
+        debug_assert!(stored.lineage != 0, "lineage 0 means no policy");
+        let last = checkpoint.max(stored.reserved);
         Self {
             last,
             reserved: last,
             held: false,
+            lineage: stored.lineage,
         }
     }
 
     /// The version of the weights this start published last, if it published any.
     pub(crate) fn held(&self) -> Option<u64> {
         self.held.then_some(self.last)
+    }
+
+    /// The run folder's lineage, which every published policy carries.
+    pub(crate) fn lineage(&self) -> u64 {
+        self.lineage
     }
 
     /// The version after the last one handed out; commit it with [`Versions::commit`] once its
@@ -108,7 +134,7 @@ impl Versions {
     pub(crate) fn advance(&mut self, out: &Path) -> Result<u64, LearnerServiceError> {
         let next = self.next();
         if let Some(r) = next.reserve {
-            store_reserved(out, r)?;
+            store_reserved(out, r, self.lineage)?;
         }
         self.commit(next);
         Ok(next.version)
@@ -135,11 +161,12 @@ impl Versions {
         Ok(self.last)
     }
 
-    /// The reservation a clean stop leaves: the last version handed out, which its final
-    /// checkpoint records (unchanged when this start published nothing).
-    pub(crate) fn at_clean_stop(&mut self) -> u64 {
+    /// Writes the reservation a clean stop leaves: the last version handed out, which its
+    /// final checkpoint records (unchanged when this start published nothing).
+    pub(crate) fn store_at_clean_stop(&mut self, out: &Path) -> Result<(), LearnerServiceError> {
+        store_reserved(out, self.last, self.lineage)?;
         self.reserved = self.last;
-        self.reserved
+        Ok(())
     }
 }
 
@@ -147,14 +174,17 @@ fn path(out: &Path) -> PathBuf {
     out.join(VERSIONS_FILE)
 }
 
-/// The reservation in `out` (0 when the file is absent: a new run, or a run folder from before
-/// the file existed, whose checkpoint then decides). An unreadable file is an error naming it:
-/// starting below it could reuse versions.
-pub(crate) fn load_reserved(out: &Path) -> Result<u64, LearnerServiceError> {
+/// The reservation and lineage in `out`. Without a file (a new run folder, a lost one, or one
+/// from before the file existed, whose checkpoint then decides the version) the reservation is
+/// 0. Without a lineage one is drawn and written durably before this returns, so that no policy
+/// is published under a lineage a restart could draw anew. An unreadable file is an error
+/// naming it: starting below it could reuse versions.
+pub(crate) fn load(out: &Path) -> Result<Stored, LearnerServiceError> {
     let path = path(out);
-    let text = match std::fs::read_to_string(&path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+    let r = match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str::<Reservation>(&text)
+            .map_err(|source| LearnerServiceError::Json { path, source })?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Reservation::default(),
         Err(source) => {
             return Err(LearnerServiceError::Io {
                 what: "reading",
@@ -163,15 +193,32 @@ pub(crate) fn load_reserved(out: &Path) -> Result<u64, LearnerServiceError> {
             });
         }
     };
-    let r: Reservation =
-        serde_json::from_str(&text).map_err(|source| LearnerServiceError::Json { path, source })?;
-    Ok(r.reserved)
+    if let Some(lineage) = r.lineage.filter(|&l| l != 0) {
+        return Ok(Stored {
+            reserved: r.reserved,
+            lineage,
+        });
+    }
+    let lineage = rand::random::<u64>().max(1);
+    store_reserved(out, r.reserved, lineage)?;
+    Ok(Stored {
+        reserved: r.reserved,
+        lineage,
+    })
 }
 
-/// Writes `reserved` to `out` durably (a temporary file, fsync, rename, fsync of the folder).
-pub(crate) fn store_reserved(out: &Path, reserved: u64) -> Result<(), LearnerServiceError> {
-    let json =
-        serde_json::to_string(&Reservation { reserved }).expect("the reservation serialises");
+/// Writes `reserved` and `lineage` to `out` durably (a temporary file, fsync, rename, fsync of
+/// the folder).
+pub(crate) fn store_reserved(
+    out: &Path,
+    reserved: u64,
+    lineage: u64,
+) -> Result<(), LearnerServiceError> {
+    let json = serde_json::to_string(&Reservation {
+        reserved,
+        lineage: Some(lineage),
+    })
+    .expect("the reservation serialises");
     fsio::write_atomic(&path(out), json.as_bytes())?;
     Ok(())
 }
@@ -179,6 +226,16 @@ pub(crate) fn store_reserved(out: &Path, reserved: u64) -> Result<(), LearnerSer
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The lineage the tests' run folder has.
+    const LINEAGE: u64 = 7;
+
+    fn stored(reserved: u64) -> Stored {
+        Stored {
+            reserved,
+            lineage: LINEAGE,
+        }
+    }
 
     /// Hands out `n` versions, writing reservations to `disk` as the trainer does.
     fn publish(v: &mut Versions, disk: &mut u64, n: u64) -> Vec<u64> {
@@ -201,7 +258,7 @@ mod tests {
     #[test]
     fn versions_after_an_unclean_restart_exceed_every_version_published_before() {
         let mut disk = 0;
-        let mut v = Versions::start(0, disk);
+        let mut v = Versions::start(0, stored(disk));
         let first = publish(&mut v, &mut disk, 3000);
         assert_eq!(
             first,
@@ -212,58 +269,87 @@ mod tests {
         assert_eq!(disk, 3 * VERSION_BLOCK);
         // Killed: its last checkpoint held version 2500, actors may hold up to 3000.
         let dir = tempfile::tempdir().expect("dir");
-        store_reserved(dir.path(), disk).expect("store");
-        let mut v = Versions::start(2500, disk);
+        store_reserved(dir.path(), disk, LINEAGE).expect("store");
+        let mut v = Versions::start(2500, stored(disk));
         let resumed = v.republish(2500, dir.path()).expect("republish");
         assert!(
             resumed > 3000,
             "the resumed weights reuse version {resumed}"
         );
-        disk = load_reserved(dir.path()).expect("load");
+        disk = load(dir.path()).expect("load").reserved;
         let after = publish(&mut v, &mut disk, 5);
         assert_eq!(after[0], resumed + 1);
         assert!(after.windows(2).all(|w| w[1] == w[0] + 1));
         // Killed again before its first reservation was used up: still above everything.
-        let mut v = Versions::start(2500, disk);
+        let mut v = Versions::start(2500, stored(disk));
         assert!(publish(&mut v, &mut disk, 1)[0] > *after.last().expect("some"));
         // Killed before its first publish or checkpoint: a fresh agent, no checkpoint; its
         // first weights too get a version above every earlier one, and none is held before.
-        let mut v = Versions::start(0, disk);
+        let mut v = Versions::start(0, stored(disk));
         assert_eq!(v.held(), None);
         assert!(publish(&mut v, &mut disk, 1)[0] > *after.last().expect("some"));
+        assert_eq!(v.lineage(), LINEAGE, "one lineage across restarts");
     }
 
     #[test]
     fn a_clean_stop_keeps_the_version_and_an_old_run_folder_starts_from_its_checkpoint() {
-        let mut disk = 0;
-        let mut v = Versions::start(0, disk);
-        publish(&mut v, &mut disk, 7);
-        disk = v.at_clean_stop();
-        assert_eq!(disk, 7);
-        // The final checkpoint holds version 7: it is republished as 7, and counting goes on.
         let dir = tempfile::tempdir().expect("dir");
-        let mut v = Versions::start(7, disk);
+        let mut disk = 0;
+        let mut v = Versions::start(0, stored(disk));
+        publish(&mut v, &mut disk, 7);
+        v.store_at_clean_stop(dir.path()).expect("store");
+        let on_disk = load(dir.path()).expect("load");
+        assert_eq!(on_disk, stored(7));
+        // The final checkpoint holds version 7: it is republished as 7, and counting goes on.
+        let mut v = Versions::start(7, on_disk);
         assert_eq!(v.republish(7, dir.path()).expect("republish"), 7);
         assert_eq!(v.held(), Some(7));
+        disk = 7;
         assert_eq!(publish(&mut v, &mut disk, 2), vec![8, 9]);
         // A run folder from before the reservation file: its checkpoint decides.
-        let mut v = Versions::start(40, 0);
-        assert_eq!(v.republish(40, dir.path()).expect("republish"), 40);
+        let old = tempfile::tempdir().expect("dir");
+        let mut v = Versions::start(40, load(old.path()).expect("load"));
+        assert_eq!(v.republish(40, old.path()).expect("republish"), 40);
+        assert_eq!(load(old.path()).expect("load").reserved, 0);
+    }
+
+    #[test]
+    fn a_lineage_is_drawn_once_per_run_folder_and_kept() {
+        // A new (or lost) run folder: a lineage is drawn and on disk before anything is
+        // published; every later start of the folder reads the same one.
+        let dir = tempfile::tempdir().expect("dir");
+        let first = load(dir.path()).expect("load");
+        assert_eq!(first.reserved, 0);
+        assert_ne!(first.lineage, 0);
+        assert_eq!(load(dir.path()).expect("load"), first);
+        let mut v = Versions::start(0, first);
+        assert_eq!(v.advance(dir.path()).expect("advance"), 1);
         assert_eq!(
-            load_reserved(dir.path()).expect("load"),
-            0,
-            "nothing written"
+            load(dir.path()).expect("load"),
+            Stored {
+                reserved: VERSION_BLOCK,
+                lineage: first.lineage
+            },
+            "a reservation keeps the lineage"
         );
+        // Another folder (the first one lost): another lineage.
+        let other = tempfile::tempdir().expect("dir");
+        assert_ne!(load(other.path()).expect("load").lineage, first.lineage);
+        // A file from before lineages keeps its reservation and gets a lineage, kept from then.
+        std::fs::write(other.path().join(VERSIONS_FILE), "{\"reserved\": 2048}").expect("write");
+        let upgraded = load(other.path()).expect("load");
+        assert_eq!(upgraded.reserved, 2048);
+        assert_ne!(upgraded.lineage, 0);
+        assert_eq!(load(other.path()).expect("load"), upgraded);
     }
 
     #[test]
     fn the_file_round_trips_and_a_bad_one_is_an_error_naming_it() {
         let dir = tempfile::tempdir().expect("dir");
-        assert_eq!(load_reserved(dir.path()).expect("absent"), 0);
-        store_reserved(dir.path(), 2048).expect("store");
-        assert_eq!(load_reserved(dir.path()).expect("load"), 2048);
+        store_reserved(dir.path(), 2048, LINEAGE).expect("store");
+        assert_eq!(load(dir.path()).expect("load"), stored(2048));
         std::fs::write(dir.path().join(VERSIONS_FILE), "{\"reserved\": -1}").expect("write");
-        let e = load_reserved(dir.path()).expect_err("refused").to_string();
+        let e = load(dir.path()).expect_err("refused").to_string();
         assert!(e.contains(VERSIONS_FILE), "{e}");
     }
 }

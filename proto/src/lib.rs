@@ -20,6 +20,8 @@
 //!   [`TransitionsRef`](acrnav_replay::TransitionsRef)), [`ValidationError`], [`validate::to_status`].
 //! - [`convert`]: [`v1::SampledBatch`] ⇄ [`Batch`](acrnav_replay::Batch), and
 //!   [`convert::TransitionBatchBuilder`] / [`v1::TransitionBatch::from_columns`] to build batches.
+//! - [`lineage`]: [`PolicyId`] (a policy's lineage and version) and the one rule for which of
+//!   two policies an actor should hold.
 //! - [`shm`]: iceoryx2 service names, [`shm::ShmLimits`], the transition publisher/subscriber with
 //!   [`shm::ShmScratch`] (validated unpacking), the policy publisher/subscriber, and
 //!   [`shm::cleanup_stale`].
@@ -36,9 +38,11 @@
 //! ```
 
 pub mod convert;
+pub mod lineage;
 pub mod shm;
 pub mod validate;
 
+pub use lineage::PolicyId;
 pub use validate::ValidationError;
 
 /// Generated code of protobuf package `acrnav.v1`: messages, `replay_client`/`replay_server`,
@@ -46,6 +50,17 @@ pub use validate::ValidationError;
 #[allow(missing_docs, clippy::all, clippy::pedantic)]
 pub mod v1 {
     tonic::include_proto!("acrnav.v1");
+
+    impl PolicyWeights {
+        /// Its lineage and version.
+        #[must_use]
+        pub fn id(&self) -> crate::PolicyId {
+            crate::PolicyId {
+                lineage: self.lineage,
+                version: self.version,
+            }
+        }
+    }
 }
 
 /// The encoded `FileDescriptorSet` of `acrnav.proto`, for

@@ -122,14 +122,27 @@ pub struct BatchInfo {
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[type_name("acrnav::ShmPolicyHeader")]
 pub struct ShmPolicyHeader {
-    /// Policy version (increasing).
+    /// Policy version (increasing within its lineage).
     pub version: u64,
     /// Learner updates done when it was published.
     pub learner_step: u64,
+    /// The lineage of the version ([`PolicyId`](crate::PolicyId)).
+    pub lineage: u64,
     /// Floats per observation the policy expects.
     pub obs_dim: u32,
     /// Floats per action it produces.
     pub act_dim: u32,
+}
+
+impl ShmPolicyHeader {
+    /// Its lineage and version.
+    #[must_use]
+    pub fn id(&self) -> crate::PolicyId {
+        crate::PolicyId {
+            lineage: self.lineage,
+            version: self.version,
+        }
+    }
 }
 
 /// The layout of one packed transition row:
@@ -830,14 +843,7 @@ impl ShmPolicyPublisher {
     }
 
     /// Publishes a policy file (copied once into shared memory) with its header.
-    pub fn publish(
-        &self,
-        version: u64,
-        learner_step: u64,
-        obs_dim: u32,
-        act_dim: u32,
-        bytes: &[u8],
-    ) -> Result<(), ShmError> {
+    pub fn publish(&self, header: ShmPolicyHeader, bytes: &[u8]) -> Result<(), ShmError> {
         if bytes.is_empty() {
             return Err(ShmError::EmptyPolicy);
         }
@@ -845,12 +851,7 @@ impl ShmPolicyPublisher {
             .publisher
             .loan_slice(bytes.len())
             .map_err(|e| self.transfer("loan", &e))?;
-        *sample.user_header_mut() = ShmPolicyHeader {
-            version,
-            learner_step,
-            obs_dim,
-            act_dim,
-        };
+        *sample.user_header_mut() = header;
         sample.payload_mut().copy_from_slice(bytes);
         sample.send().map_err(|e| self.transfer("send", &e))?;
         Ok(())
@@ -914,8 +915,9 @@ impl ShmPolicySubscriber {
         })
     }
 
-    /// Drains the waiting policies and returns the one with the highest version (the latest
-    /// received among equals), copied out; `None` when nothing new arrived.
+    /// Drains the waiting policies and returns the newest, copied out: each one received
+    /// replaces the one kept if it [supersedes](crate::PolicyId::supersedes) it or equals it
+    /// (the latest received among equals); `None` when nothing new arrived.
     pub fn latest(&self) -> Result<Option<(ShmPolicyHeader, Vec<u8>)>, ShmError> {
         let mut best = None;
         loop {
@@ -928,7 +930,9 @@ impl ShmPolicySubscriber {
             let header = *sample.user_header();
             if best
                 .as_ref()
-                .is_none_or(|(h, _): &(ShmPolicyHeader, Vec<u8>)| header.version >= h.version)
+                .is_none_or(|(h, _): &(ShmPolicyHeader, Vec<u8>)| {
+                    header.id() == h.id() || header.id().supersedes(&h.id())
+                })
             {
                 best = Some((header, sample.payload().to_vec()));
             }

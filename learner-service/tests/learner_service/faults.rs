@@ -1,10 +1,12 @@
-//! Faults survived: SIGKILL of an actor, of the learner and of the replay-server mid-run, a
-//! full disk under the replay checkpoint, and corrupt checkpoints. Each test states (and
+//! Faults survived: SIGKILL of an actor, of the learner (with its run folder kept, and lost)
+//! and of the replay-server mid-run, a full disk under the replay checkpoint, and corrupt
+//! checkpoints. Each test states (and
 //! prints) what was lost.
 
 use std::path::Path;
 use std::time::Duration;
 
+use acrnav_proto::lineage::LINEAGE_LABEL;
 use acrnav_proto::v1::replay_client::ReplayClient;
 use acrnav_proto::v1::{CheckpointRequest, TransitionBatch};
 
@@ -213,6 +215,110 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
         updates_before_kill - updates
     );
     assert!(actor.terminate() && learner.terminate() && replay.terminate());
+}
+
+/// The learner killed with SIGKILL and its run folder lost with it (a deleted volume): the
+/// restarted learner starts afresh under a new lineage and counts versions from 1 again, below
+/// the ones the actors hold; both actors (shared memory and gRPC) swap its policies in at once
+/// and go on collecting. Lost: the learner's weights and optimiser state (replay data is kept).
+#[test]
+fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follow() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let run = run_name("fkf");
+    let cfg = write_config(d, 2);
+    let rt = rt();
+    // A run folder of a long run: a million versions published (a file from before lineages,
+    // so the learner draws its lineage at start).
+    const LONG_RUN: f64 = 1_000_000.0;
+    std::fs::create_dir_all(d.join("run")).expect("run dir");
+    std::fs::write(
+        d.join("run/policy-versions.json"),
+        "{\"reserved\": 1000000}",
+    )
+    .expect("reservation");
+    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 2), d, "replay");
+    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
+    let largs = learner_args(d, &cfg, &run, &replay_addr, 2);
+    let mut learner = Proc::spawn("learner", &largs, d, "learner");
+    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
+    let spawn_actor = |i: usize, transport: &str, name: &str| {
+        let mut p = Proc::spawn(
+            "actor-worker",
+            &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, i, transport, 2),
+            d,
+            name,
+        );
+        let addr = wait_addr(&d.join(format!("actor-{i}.addr")), &mut p);
+        (p, addr)
+    };
+    let (mut a0, a0_addr) = spawn_actor(0, "shm", "actor-0");
+    let (mut a1, a1_addr) = spawn_actor(1, "grpc", "actor-1");
+    let actors = [a0_addr.as_str(), a1_addr.as_str()];
+    let lineage_of = |addr: &str| {
+        rt.block_on(stats(addr))
+            .map(|s| s.labels.get(LINEAGE_LABEL).cloned().unwrap_or_default())
+    };
+    let first = lineage_of(&learner_addr).expect("learner");
+    eventually("both actors hold the long run's policies", LIMIT, || {
+        assert!(learner.alive() && a0.alive() && a1.alive());
+        actors.iter().all(|a| {
+            rt.block_on(stats(a))
+                .is_some_and(|s| get(&s, "policy_version") > LONG_RUN)
+                && lineage_of(a).as_ref() == Some(&first)
+        })
+    });
+    learner.kill();
+    std::fs::remove_dir_all(d.join("run")).expect("the run folder lost");
+    // As `acrnav run` does before a restart: the dead learner's iceoryx2 node goes.
+    let _ = acrnav_proto::shm::cleanup_stale(&run);
+    let acked_at_kill: Vec<f64> = actors
+        .iter()
+        .map(|a| {
+            get(
+                &rt.block_on(stats(a)).expect("actor"),
+                "transitions_acked_total",
+            )
+        })
+        .collect();
+
+    restart_addr_file(d, "learner.addr");
+    let largs = with(largs, "--listen", &learner_addr);
+    let mut learner = Proc::spawn("learner", &largs, d, "learner-restarted");
+    assert_eq!(
+        wait_addr(&d.join("learner.addr"), &mut learner),
+        learner_addr
+    );
+    let second = lineage_of(&learner_addr).expect("learner");
+    assert_ne!(
+        second, first,
+        "a learner without its run folder keeps the lineage"
+    );
+    // Compared by version alone, the new learner's policies (from 1) are older than the ones
+    // the actors hold, and they would keep the lost learner's weights for a million publishes.
+    eventually(
+        "both actors swap in the new lineage's policies and collect on",
+        LIMIT,
+        || {
+            assert!(learner.alive() && a0.alive() && a1.alive());
+            let l = rt.block_on(stats(&learner_addr)).expect("learner");
+            actors.iter().zip(&acked_at_kill).all(|(a, &acked)| {
+                rt.block_on(stats(a)).is_some_and(|s| {
+                    get(&s, "policy_version") < LONG_RUN
+                        && get(&s, "transitions_acked_total") > acked + 100.0
+                }) && lineage_of(a).as_ref() == Some(&second)
+            }) && get(&l, "updates_total") >= 20.0
+        },
+    );
+    let versions: Vec<f64> = actors
+        .iter()
+        .map(|a| get(&rt.block_on(stats(a)).expect("actor"), "policy_version"))
+        .collect();
+    eprintln!(
+        "learner killed and its run folder lost: lineage {first} (versions above {LONG_RUN}) replaced by {second}; the actors hold versions {versions:?} of it and collect on"
+    );
+    assert!(a0.terminate() && a1.terminate());
+    assert!(learner.terminate() && replay.terminate());
 }
 
 /// The replay-server killed with SIGKILL and restarted on the same address: it restores its

@@ -325,6 +325,7 @@ fn a_tls_and_token_system_trains_and_an_actor_without_the_token_is_kept_out() {
                 .watch(WatchPolicyRequest {
                     after_version: 0,
                     actor_id: "intruder".into(),
+                    lineage: 0,
                 })
                 .await
                 .expect_err(who);

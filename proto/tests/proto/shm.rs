@@ -339,12 +339,15 @@ fn late_policy_subscriber_gets_the_newest_policy() {
     let run = unique_run("policy");
     let publisher = ShmPolicyPublisher::new(&run, "learner", &limits()).unwrap();
     let policy = |v: u8| -> Vec<u8> { (0..1000u32).map(|i| (i as u8).wrapping_mul(v)).collect() };
-    publisher
-        .publish(1, 100, OD as u32, AD as u32, &policy(1))
-        .unwrap();
-    publisher
-        .publish(2, 200, OD as u32, AD as u32, &policy(2))
-        .unwrap();
+    let header = |lineage: u64, version: u64| ShmPolicyHeader {
+        version,
+        learner_step: 100 * version,
+        lineage,
+        obs_dim: OD as u32,
+        act_dim: AD as u32,
+    };
+    publisher.publish(header(1, 1), &policy(1)).unwrap();
+    publisher.publish(header(1, 2), &policy(2)).unwrap();
 
     let sub = ShmPolicySubscriber::new(&run, "actor-0-policy", &limits()).unwrap();
     publisher.update_connections().unwrap();
@@ -354,6 +357,7 @@ fn late_policy_subscriber_gets_the_newest_policy() {
         ShmPolicyHeader {
             version: 2,
             learner_step: 200,
+            lineage: 1,
             obs_dim: OD as u32,
             act_dim: AD as u32
         }
@@ -364,27 +368,27 @@ fn late_policy_subscriber_gets_the_newest_policy() {
     // Several versions while the actor was busy: only the newest is kept.
     for v in 3..=5u8 {
         publisher
-            .publish(
-                u64::from(v),
-                100 * u64::from(v),
-                OD as u32,
-                AD as u32,
-                &policy(v),
-            )
+            .publish(header(1, u64::from(v)), &policy(v))
             .unwrap();
     }
     let (h, bytes) = sub.latest().unwrap().unwrap();
     assert_eq!((h.version, h.learner_step), (5, 500));
     assert_eq!(bytes, policy(5));
 
+    // A learner that lost its run folder starts a new lineage from version 1: its policy is
+    // the newest although its version is lower.
+    publisher.publish(header(1, 6), &policy(6)).unwrap();
+    publisher.publish(header(2, 1), &policy(7)).unwrap();
+    let (h, bytes) = sub.latest().unwrap().unwrap();
+    assert_eq!((h.lineage, h.version), (2, 1));
+    assert_eq!(bytes, policy(7));
+
     // A policy larger than the initial segment still goes through.
     let big: Vec<u8> = (0..(3usize << 20)).map(|i| (i % 251) as u8).collect();
-    publisher
-        .publish(6, 600, OD as u32, AD as u32, &big)
-        .unwrap();
+    publisher.publish(header(2, 2), &big).unwrap();
     assert_eq!(sub.latest().unwrap().unwrap().1, big);
     assert!(matches!(
-        publisher.publish(7, 700, 1, 1, &[]),
+        publisher.publish(header(2, 3), &[]),
         Err(ShmError::EmptyPolicy)
     ));
 }
