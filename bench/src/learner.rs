@@ -252,11 +252,7 @@ fn python_args(cfg: &TrainConfig, args: &LearnerBenchArgs, mode: PyMode) -> Resu
     let layout = cfg.layout();
     let n = layout.sectors;
     let c = &ag.acr;
-    let delay = if cfg.algo == Algo::Ddpg {
-        1
-    } else {
-        ag.policy_delay
-    };
+    let delay = cfg.algo.actor_every(ag.policy_delay);
     // (flag, value) pairs of the script; one place per setting.
     let mut flags: Vec<(&str, String)> = vec![
         ("--mode", mode.name().into()),
@@ -486,12 +482,16 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Multiply-add work of one update's matrix products (2 FLOP per multiply-add), from the shapes:
-/// a forward pass of a network is `F = sum over layers of 2 B in out`; its backward pass costs
-/// about `2 F` (weights and inputs). Per update: target actor and both target critics forward
-/// (`F_a + 2 F_c`), both critics forward and backward (`6 F_c`); every `policy_delay` updates the
-/// actor forward and backward (`3 F_a`) and critic 1 forward and backward to its input (`2 F_c`).
-fn matmul_flops(cfg: &TrainConfig) -> f64 {
+/// Multiply-add work of one update of `algo`'s matrix products (2 FLOP per multiply-add), from
+/// the shapes: a forward pass of a network is `F = sum over layers of 2 B in out`; its backward
+/// pass costs about `2 F` (weights and inputs). With `m` critics (`Algo::critics`), per update:
+/// the target actor (SAC: the actor) and the `m` target critics forward (`F_a + m F_c`), the
+/// critics forward and backward (`3 m F_c`); every `Algo::actor_every` updates the actor forward
+/// and backward (`3 F_a`) and the critics its loss reads forward and backward to their input
+/// (`2 F_c` each: critic 1 for TD3, ACR-TD3 and DDPG, both for SAC). SAC's actor has twice the
+/// outputs (mean and log-std). Element-wise work (the ACR terms, SAC's log-probabilities) is
+/// not counted.
+fn matmul_flops(cfg: &TrainConfig, algo: Algo) -> f64 {
     let b = cfg.agent.batch_size as f64;
     let net = |input: usize, out: usize| {
         let mut widths = vec![input as f64];
@@ -503,9 +503,43 @@ fn matmul_flops(cfg: &TrainConfig) -> f64 {
             .sum::<f64>()
     };
     let d = cfg.layout().obs_dim();
-    let (fa, fc) = (net(d, ACT_DIM), net(d + ACT_DIM, 1));
-    let delay = f64::from(cfg.agent.policy_delay.max(1));
-    fa + 8.0 * fc + (3.0 * fa + 2.0 * fc) / delay
+    let actor_out = if algo == Algo::Sac {
+        2 * ACT_DIM
+    } else {
+        ACT_DIM
+    };
+    let (fa, fc) = (net(d, actor_out), net(d + ACT_DIM, 1));
+    let m = algo.critics() as f64;
+    let read = if algo == Algo::Sac { m } else { 1.0 };
+    let every = algo.actor_every(cfg.agent.policy_delay).max(1) as f64;
+    fa + 4.0 * m * fc + (3.0 * fa + 2.0 * read * fc) / every
+}
+
+/// The algorithm a report row names (by its display name).
+fn algo_of(display: &str) -> Option<Algo> {
+    Algo::ALL.into_iter().find(|a| a.display() == display)
+}
+
+/// The algorithms of a report's rows, in their order.
+fn report_algos(all: &[Measurement]) -> Vec<Algo> {
+    let mut out: Vec<Algo> = Vec::new();
+    for m in all {
+        if let Some(a) = algo_of(m.algo)
+            && !out.contains(&a)
+        {
+            out.push(a);
+        }
+    }
+    out
+}
+
+/// `MFLOP` per update of each algorithm in `algos`, as the report states it.
+fn flops_line(cfg: &TrainConfig, algos: &[Algo]) -> String {
+    algos
+        .iter()
+        .map(|&a| format!("{} {:.0}", a.display(), matmul_flops(cfg, a) / 1e6))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn report(
@@ -551,22 +585,27 @@ fn report(
         .config
         .as_ref()
         .map_or("the defaults".to_owned(), |p| format!("`{}`", p.display()));
+    let algos = report_algos(all);
     writeln!(
         md,
-        "Update: batch {batch} from a {REPLAY_SIZE}-transition replay of random transitions, one critic step (twin critics), every {delay} updates the actor step (ACR-TD3: eq. 3-6 with eq. 5 {form}) and soft target updates; actor {d}-{hidden}-2, critics ({d}+2)-{hidden}-1, Adam (PyTorch defaults). Shapes from {source}. {rounds} rounds of {secs} s per implementation and algorithm, one after the other in each round. Matrix-multiply work per update, counted from the shapes: {mflop:.0} MFLOP (ACR-TD3 and TD3 alike).\n",
+        "Update: batch {batch} from a {REPLAY_SIZE}-transition replay of random transitions, one critic step (twin critics), every {delay} updates the actor step (ACR-TD3: eq. 3-6 with eq. 5 {form}) and soft target updates; actor {d}-{hidden}-2, critics ({d}+2)-{hidden}-1, Adam (PyTorch defaults). Shapes from {source}. {rounds} rounds of {secs} s per implementation and algorithm, one after the other in each round. {others}Matrix-multiply work per update, counted from the shapes, MFLOP: {mflop} (element-wise work not counted).\n",
         batch = cfg.agent.batch_size,
         delay = cfg.agent.policy_delay,
         d = layout.obs_dim(),
         rounds = args.rounds,
         secs = args.seconds,
-        mflop = matmul_flops(cfg) / 1e6,
+        mflop = flops_line(cfg, &algos),
+        others = if algos.iter().any(|&a| a == Algo::Ddpg || a == Algo::Sac) {
+            "DDPG: one critic and its target, the actor every update. SAC: twin critics, a Gaussian actor with twice the outputs (mean and log-std), the actor and the temperature every update. "
+        } else {
+            ""
+        },
     )?;
     writeln!(
         md,
         "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | of which sampling, ms | matmul GFLOP/s |"
     )?;
     writeln!(md, "|---|---|---|---|---|---|---|")?;
-    let gflop = matmul_flops(cfg) / 1e9;
     let mut keys: Vec<(String, &str)> = Vec::new();
     for m in all {
         if !keys
@@ -601,16 +640,24 @@ fn report(
             r[0],
             r[r.len() - 1],
             1000.0 / med,
-            med * gflop
+            algo_of(algo).map_or(f64::NAN, |a| med * matmul_flops(cfg, a) / 1e9)
         )?;
     }
     let b = cfg.agent.batch_size;
     let h = cfg.agent.hidden.iter().copied().max().unwrap_or(256);
     writeln!(
         md,
-        "\nCeiling: libtorch multiplies a {b}x{h} by a {h}x{h} matrix (the update's largest product) at {matmul_gflops:.1} GFLOP/s with {} thread(s) here; an update's matrix products at that rate would take {:.2} ms. The rest of an update's time is its smaller products, element-wise work, the optimiser, sampling and dispatch. Sampling (the replay gather and the batch's tensors, our column 'of which sampling') is what a prefetching sampler thread could overlap with the update, at most.",
+        "\nCeiling: libtorch multiplies a {b}x{h} by a {h}x{h} matrix (the update's largest product) at {matmul_gflops:.1} GFLOP/s with {} thread(s) here; an update's matrix products at that rate would take {} ms. The rest of an update's time is its smaller products, element-wise work, the optimiser, sampling and dispatch. Sampling (the replay gather and the batch's tensors, our column 'of which sampling') is what a prefetching sampler thread could overlap with the update, at most.",
         tch::get_num_threads(),
-        matmul_flops(cfg) / (matmul_gflops * 1e9) * 1e3,
+        algos
+            .iter()
+            .map(|&a| format!(
+                "{:.2} ({})",
+                matmul_flops(cfg, a) / (matmul_gflops * 1e9) * 1e3,
+                a.display()
+            ))
+            .collect::<Vec<_>>()
+            .join(", "),
     )?;
     let is_ours = |imp: &str| imp.starts_with(RUST);
     let pairs: Vec<(&str, &str, &str)> = keys
@@ -657,4 +704,31 @@ fn report(
         }
     }
     Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The counts by hand for one hidden layer of 4 and a batch of 1: the actor `d-4-2` (SAC's
+    /// `d-4-4`), a critic `(d+2)-4-1`, each layer `2 in out` FLOP forward.
+    #[test]
+    fn matrix_work_per_update_follows_each_algorithms_networks() {
+        let mut cfg = TrainConfig::new(Algo::Td3);
+        cfg.agent.hidden = vec![4];
+        cfg.agent.batch_size = 1;
+        cfg.agent.policy_delay = 2;
+        let d = cfg.layout().obs_dim() as f64;
+        let fa = 2.0 * (d * 4.0 + 4.0 * 2.0);
+        let fa_sac = 2.0 * (d * 4.0 + 4.0 * 4.0);
+        let fc = 2.0 * ((d + 2.0) * 4.0 + 4.0);
+        // Twin critics, the actor every second update reading critic 1.
+        let td3 = fa + 8.0 * fc + (3.0 * fa + 2.0 * fc) / 2.0;
+        assert_eq!(matmul_flops(&cfg, Algo::Td3), td3);
+        assert_eq!(matmul_flops(&cfg, Algo::AcrTd3), td3);
+        // One critic, the actor every update.
+        assert_eq!(matmul_flops(&cfg, Algo::Ddpg), 4.0 * fa + 6.0 * fc);
+        // Twin critics, the Gaussian actor every update reading both.
+        assert_eq!(matmul_flops(&cfg, Algo::Sac), 4.0 * fa_sac + 12.0 * fc);
+    }
 }

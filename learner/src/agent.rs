@@ -202,7 +202,7 @@ impl Agent {
         let obs_dim = layout.obs_dim() as i64;
         let act = ACT_DIM as i64;
         let h = cfg.hidden.clone();
-        let members = if algo == Algo::Ddpg { 1 } else { 2 };
+        let members = algo.critics() as i64;
         let p = cfg.matmul;
         let critics = Critics::new(members, obs_dim, &h, act).with_precision(p);
         let target_critics = Critics::new(members, obs_dim, &h, act).with_precision(p);
@@ -387,11 +387,7 @@ impl Agent {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
         let smoothing = self.algo != Algo::Ddpg;
-        let delay = if self.algo == Algo::Ddpg {
-            1
-        } else {
-            u64::from(cfg.policy_delay)
-        };
+        let delay = self.algo.actor_every(cfg.policy_delay);
         let (noise_std, noise_clip) = (cfg.target_noise, cfg.target_noise_clip);
         let n = batch.rewards.size()[0];
         let Policy::Deterministic { target, .. } = &self.policy else {

@@ -25,6 +25,21 @@ impl Algo {
     /// All four, in the paper's table order.
     pub const ALL: [Algo; 4] = [Algo::Ddpg, Algo::Td3, Algo::Sac, Algo::AcrTd3];
 
+    /// Critic networks trained side by side (and as many targets): one for DDPG, twin for the
+    /// others.
+    pub fn critics(self) -> usize {
+        if self == Algo::Ddpg { 1 } else { 2 }
+    }
+
+    /// Updates per actor step: `policy_delay` for TD3 and ACR-TD3, every update for DDPG and
+    /// SAC.
+    pub fn actor_every(self, policy_delay: u32) -> u64 {
+        match self {
+            Algo::AcrTd3 | Algo::Td3 => u64::from(policy_delay),
+            Algo::Ddpg | Algo::Sac => 1,
+        }
+    }
+
     /// The name used on the command line and in files.
     pub fn name(self) -> &'static str {
         match self {
