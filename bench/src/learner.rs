@@ -103,12 +103,18 @@ pub struct LearnerBenchArgs {
     pub out: PathBuf,
 }
 
+fn display_name<S: serde::Serializer>(a: &Algo, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(a.display())
+}
+
 /// One measurement.
 #[derive(Debug, Clone, Serialize)]
 struct Measurement {
     round: usize,
     implementation: String,
-    algo: &'static str,
+    /// Written as the paper prints it (`ACR-TD3`), as the committed reports have it.
+    #[serde(serialize_with = "display_name")]
+    algo: Algo,
     updates_per_s: f64,
     updates: u64,
     /// Ours only: the part of an update spent sampling the batch and making its tensors (what a
@@ -413,7 +419,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     let mut py_env = serde_json::Value::Null;
     for round in 1..=args.rounds {
         for cfg in &configs {
-            let algo = cfg.algo.display();
+            let algo = cfg.algo;
             for &p in &args.precisions {
                 let mut at = cfg.clone();
                 at.agent.matmul = p;
@@ -421,8 +427,10 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
                 let load = loadavg();
                 let r = measure_rust(&at, args.seconds)?;
                 println!(
-                    "round {round} {name} {algo}: {:.1} updates/s, {:.3} ms/update sampling",
-                    r.updates_per_s, r.sample_ms
+                    "round {round} {name} {}: {:.1} updates/s, {:.3} ms/update sampling",
+                    algo.display(),
+                    r.updates_per_s,
+                    r.sample_ms
                 );
                 all.push(Measurement {
                     round,
@@ -442,8 +450,9 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
                 let load = loadavg();
                 let r = measure_python(cfg, args, mode)?;
                 println!(
-                    "round {round} {} {algo}: {:.1} updates/s",
+                    "round {round} {} {}: {:.1} updates/s",
                     py_name(mode),
+                    algo.display(),
                     r.updates_per_s
                 );
                 py_env = r.environment;
@@ -515,19 +524,12 @@ fn matmul_flops(cfg: &TrainConfig, algo: Algo) -> f64 {
     fa + 4.0 * m * fc + (3.0 * fa + 2.0 * read * fc) / every
 }
 
-/// The algorithm a report row names (by its display name).
-fn algo_of(display: &str) -> Option<Algo> {
-    Algo::ALL.into_iter().find(|a| a.display() == display)
-}
-
 /// The algorithms of a report's rows, in their order.
 fn report_algos(all: &[Measurement]) -> Vec<Algo> {
     let mut out: Vec<Algo> = Vec::new();
     for m in all {
-        if let Some(a) = algo_of(m.algo)
-            && !out.contains(&a)
-        {
-            out.push(a);
+        if !out.contains(&m.algo) {
+            out.push(m.algo);
         }
     }
     out
@@ -606,7 +608,7 @@ fn report(
         "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | of which sampling, ms | matmul GFLOP/s |"
     )?;
     writeln!(md, "|---|---|---|---|---|---|---|")?;
-    let mut keys: Vec<(String, &str)> = Vec::new();
+    let mut keys: Vec<(String, Algo)> = Vec::new();
     for m in all {
         if !keys
             .iter()
@@ -615,14 +617,14 @@ fn report(
             keys.push((m.implementation.clone(), m.algo));
         }
     }
-    let rates = |imp: &str, algo: &str| -> Vec<(usize, f64)> {
+    let rates = |imp: &str, algo: Algo| -> Vec<(usize, f64)> {
         all.iter()
             .filter(|m| m.implementation == imp && m.algo == algo)
             .map(|m| (m.round, m.updates_per_s))
             .collect()
     };
     for (imp, algo) in &keys {
-        let mut r: Vec<f64> = rates(imp, algo).iter().map(|x| x.1).collect();
+        let mut r: Vec<f64> = rates(imp, *algo).iter().map(|x| x.1).collect();
         let med = median(&mut r);
         let mut sample: Vec<f64> = all
             .iter()
@@ -636,11 +638,12 @@ fn report(
         };
         writeln!(
             md,
-            "| {imp} | {algo} | {med:.1} | {:.1}-{:.1} | {:.2} | {sample} | {:.1} |",
+            "| {imp} | {} | {med:.1} | {:.1}-{:.1} | {:.2} | {sample} | {:.1} |",
+            algo.display(),
             r[0],
             r[r.len() - 1],
             1000.0 / med,
-            algo_of(algo).map_or(f64::NAN, |a| med * matmul_flops(cfg, a) / 1e9)
+            med * matmul_flops(cfg, *algo) / 1e9
         )?;
     }
     let b = cfg.agent.batch_size;
@@ -660,7 +663,7 @@ fn report(
             .join(", "),
     )?;
     let is_ours = |imp: &str| imp.starts_with(RUST);
-    let pairs: Vec<(&str, &str, &str)> = keys
+    let pairs: Vec<(&str, &str, Algo)> = keys
         .iter()
         .filter(|(o, _)| is_ours(o))
         .flat_map(|(ours, algo)| {
@@ -696,7 +699,8 @@ fn report(
             per_round.sort_by(f64::total_cmp);
             writeln!(
                 md,
-                "| {algo} | {us} | {imp} | **{:.2}x** | {:.2}-{:.2}x |",
+                "| {} | {us} | {imp} | **{:.2}x** | {:.2}-{:.2}x |",
+                algo.display(),
                 median(&mut o) / median(&mut t),
                 per_round[0],
                 per_round[per_round.len() - 1]

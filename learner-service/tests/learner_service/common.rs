@@ -237,6 +237,96 @@ pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
     }
 }
 
+/// One test's services on this host: a temporary folder for their logs, address files and run
+/// folder (`run/`), a unique iceoryx2 run name, a training config for `actors` actors
+/// ([`write_config_with`]) and a runtime to talk to them. Declare it before the test's
+/// [`Proc`]s, so that they are killed before the folder goes; `ACRNAV_KEEP_TEST_DIRS=1` keeps
+/// the folder (its path is printed).
+pub struct Stage {
+    pub dir: tempfile::TempDir,
+    pub run: String,
+    pub cfg: PathBuf,
+    pub actors: usize,
+    pub obs_dim: usize,
+    pub rt: tokio::runtime::Runtime,
+}
+
+impl Stage {
+    /// The default config and observation (44 floats).
+    pub fn new(test: &str, actors: usize) -> Self {
+        Self::with_config(test, actors, "", 44)
+    }
+
+    /// `extra` TOML appended to the config, whose observations have `obs_dim` floats.
+    pub fn with_config(test: &str, actors: usize, extra: &str, obs_dim: usize) -> Self {
+        let mut dir = tempfile::tempdir().expect("temp dir");
+        if std::env::var_os("ACRNAV_KEEP_TEST_DIRS").is_some() {
+            dir.disable_cleanup(true);
+            eprintln!("keeping {}", dir.path().display());
+        }
+        let cfg = write_config_with(dir.path(), actors, extra);
+        Self {
+            run: run_name(test),
+            cfg,
+            actors,
+            obs_dim,
+            rt: rt(),
+            dir,
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    pub fn replay_args(&self) -> Vec<String> {
+        replay_args_dim(self.path(), &self.run, self.actors, self.obs_dim)
+    }
+
+    pub fn learner_args(&self, replay: &str) -> Vec<String> {
+        learner_args(self.path(), &self.cfg, &self.run, replay, self.actors)
+    }
+
+    pub fn actor_args(
+        &self,
+        replay: &str,
+        learner: &str,
+        index: usize,
+        transport: &str,
+    ) -> Vec<String> {
+        actor_args(
+            self.path(),
+            &self.cfg,
+            &self.run,
+            replay,
+            learner,
+            index,
+            transport,
+            self.actors,
+        )
+    }
+
+    /// Starts `bin_name` with `args` (logging to `<log>.log`) and waits for the address it
+    /// writes to its `--addr-file`, which is removed first: the address returned is this
+    /// process's, not a killed predecessor's.
+    pub fn start(&self, bin_name: &str, args: &[String], log: &str) -> (Proc, String) {
+        let file = args
+            .iter()
+            .position(|a| a == "--addr-file")
+            .and_then(|i| args.get(i + 1))
+            .map(PathBuf::from)
+            .unwrap_or_else(|| panic!("{bin_name} is started without --addr-file: {args:?}"));
+        let _ = std::fs::remove_file(&file);
+        let mut p = Proc::spawn(bin_name, args, self.path(), log);
+        let addr = wait_addr(&file, &mut p);
+        (p, addr)
+    }
+
+    pub fn stats(&self, addr: &str) -> Option<Stats> {
+        self.rt.block_on(stats(addr))
+    }
+}
+
 /// A small, fast training config for 3 actors.
 pub fn write_config(dir: &Path, actors: usize) -> PathBuf {
     write_config_with(dir, actors, "")

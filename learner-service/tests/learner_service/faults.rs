@@ -10,16 +10,9 @@ use acrnav_proto::lineage::LINEAGE_LABEL;
 use acrnav_proto::v1::replay_client::ReplayClient;
 use acrnav_proto::v1::{CheckpointRequest, TransitionBatch};
 
-use super::common::{
-    Proc, actor_args, eventually, get, learner_args, replay_args, rt, run_name, stats, wait_addr,
-    with, write_config,
-};
+use super::common::{Proc, Stage, eventually, get, stats, with};
 
 const LIMIT: Duration = Duration::from_secs(240);
-
-fn restart_addr_file(d: &Path, name: &str) {
-    let _ = std::fs::remove_file(d.join(name));
-}
 
 /// An actor killed with SIGKILL: the learner keeps updating on the other actor's data; the
 /// actor restarted with the same index rejoins and receives the current policy. Lost: the
@@ -27,44 +20,30 @@ fn restart_addr_file(d: &Path, name: &str) {
 /// partial episodes.
 #[test]
 fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
-    let run = run_name("fka");
-    let cfg = write_config(d, 2);
-    let rt = rt();
-    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 2), d, "replay");
-    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let mut learner = Proc::spawn(
-        "learner",
-        &learner_args(d, &cfg, &run, &replay_addr, 2),
-        d,
-        "learner",
-    );
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let spawn_actor = |i: usize, transport: &str, name: &str| {
-        Proc::spawn(
-            "actor-worker",
-            &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, i, transport, 2),
-            d,
-            name,
-        )
+    let stage = Stage::new("fka", 2);
+    let (mut replay, replay_addr) = stage.start("replay-server", &stage.replay_args(), "replay");
+    let (mut learner, learner_addr) =
+        stage.start("learner", &stage.learner_args(&replay_addr), "learner");
+    let spawn_actor = |i: usize, transport: &str, log: &str| {
+        let args = stage.actor_args(&replay_addr, &learner_addr, i, transport);
+        stage.start("actor-worker", &args, log)
     };
-    let mut a0 = spawn_actor(0, "shm", "actor-0");
-    let mut a1 = spawn_actor(1, "grpc", "actor-1");
-    let a0_addr = wait_addr(&d.join("actor-0.addr"), &mut a0);
+    let (mut a0, a0_addr) = spawn_actor(0, "shm", "actor-0");
+    let (mut a1, _) = spawn_actor(1, "grpc", "actor-1");
     eventually("20 learner updates", LIMIT, || {
         assert!(learner.alive() && a0.alive() && a1.alive());
-        rt.block_on(stats(&learner_addr))
+        stage
+            .stats(&learner_addr)
             .is_some_and(|l| get(&l, "updates_total") >= 20.0)
     });
-    let before = rt.block_on(stats(&a0_addr)).expect("actor-0 stats");
+    let before = stage.stats(&a0_addr).expect("actor-0 stats");
     a0.kill();
     let at_kill = get(
-        &rt.block_on(stats(&learner_addr)).expect("learner"),
+        &stage.stats(&learner_addr).expect("learner"),
         "updates_total",
     );
     let replay_at_kill = get(
-        &rt.block_on(stats(&replay_addr)).expect("replay"),
+        &stage.stats(&replay_addr).expect("replay"),
         "inserted_total",
     );
     eventually(
@@ -72,17 +51,15 @@ fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
         LIMIT,
         || {
             assert!(learner.alive() && a1.alive() && replay.alive());
-            let l = rt.block_on(stats(&learner_addr)).expect("learner");
-            let r = rt.block_on(stats(&replay_addr)).expect("replay");
+            let l = stage.stats(&learner_addr).expect("learner");
+            let r = stage.stats(&replay_addr).expect("replay");
             get(&l, "updates_total") >= at_kill + 20.0
                 && get(&r, "inserted_total") > replay_at_kill + 100.0
         },
     );
-    restart_addr_file(d, "actor-0.addr");
-    let mut a0 = spawn_actor(0, "shm", "actor-0-restarted");
-    let a0_addr = wait_addr(&d.join("actor-0.addr"), &mut a0);
+    let (mut a0, a0_addr) = spawn_actor(0, "shm", "actor-0-restarted");
     let version_at_restart = get(
-        &rt.block_on(stats(&learner_addr)).expect("learner"),
+        &stage.stats(&learner_addr).expect("learner"),
         "policy_version",
     );
     eventually(
@@ -90,7 +67,7 @@ fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
         LIMIT,
         || {
             assert!(a0.alive(), "restarted actor-0 died");
-            let a = rt.block_on(stats(&a0_addr));
+            let a = stage.stats(&a0_addr);
             a.is_some_and(|a| {
                 get(&a, "policy_version") >= version_at_restart
                     && get(&a, "transitions_acked_total") > 0.0
@@ -113,44 +90,31 @@ fn a_killed_actor_is_survived_and_a_restarted_one_rejoins() {
 /// Lost: the updates since the last checkpoint (`--checkpoint-every-s`).
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
-    let run = run_name("fkl");
-    let cfg = write_config(d, 1);
-    let rt = rt();
-    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 1), d, "replay");
-    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
+    let stage = Stage::new("fkl", 1);
+    let d = stage.path();
+    let (mut replay, replay_addr) = stage.start("replay-server", &stage.replay_args(), "replay");
     let largs = with(
-        learner_args(d, &cfg, &run, &replay_addr, 1),
+        stage.learner_args(&replay_addr),
         "--checkpoint-every-s",
         "0.5",
     );
-    let mut learner = Proc::spawn("learner", &largs, d, "learner");
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let mut actor = Proc::spawn(
-        "actor-worker",
-        &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, 0, "grpc", 1),
-        d,
-        "actor-0",
-    );
-    let actor_addr = wait_addr(&d.join("actor-0.addr"), &mut actor);
+    let (mut learner, learner_addr) = stage.start("learner", &largs, "learner");
+    let aargs = stage.actor_args(&replay_addr, &learner_addr, 0, "grpc");
+    let (mut actor, actor_addr) = stage.start("actor-worker", &aargs, "actor-0");
     eventually("2 learner checkpoints after 20 updates", LIMIT, || {
         assert!(learner.alive() && actor.alive());
-        rt.block_on(stats(&learner_addr)).is_some_and(|l| {
+        stage.stats(&learner_addr).is_some_and(|l| {
             get(&l, "updates_total") >= 20.0 && get(&l, "checkpoints_total") >= 2.0
         })
     });
-    let updates_before_kill = rt
-        .block_on(stats(&learner_addr))
+    let updates_before_kill = stage
+        .stats(&learner_addr)
         .map_or(0.0, |l| get(&l, "updates_total"));
     learner.kill();
     // Past this point only the restarted learner can move the actor's policy on (give a policy
     // that was on its way a moment to arrive).
     std::thread::sleep(Duration::from_millis(500));
-    let actor_version_at_kill = get(
-        &rt.block_on(stats(&actor_addr)).expect("actor"),
-        "policy_version",
-    );
+    let actor_version_at_kill = get(&stage.stats(&actor_addr).expect("actor"), "policy_version");
     // The kill may land inside a checkpoint's swap: read the set a restart would use (the newest
     // complete one, `learner/` or `learner.old/`), as the learner does.
     let ck = acrnav_learner::fsio::CheckpointDir::new(d.join("run/learner"), "learner.json")
@@ -172,14 +136,10 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
     );
 
     // On the address the actor knows (a Service's, in a cluster).
-    restart_addr_file(d, "learner.addr");
     let largs = with(largs, "--listen", &learner_addr);
-    let mut learner = Proc::spawn("learner", &largs, d, "learner-restarted");
-    assert_eq!(
-        wait_addr(&d.join("learner.addr"), &mut learner),
-        learner_addr
-    );
-    let s = rt.block_on(stats(&learner_addr)).expect("stats");
+    let (mut learner, addr) = stage.start("learner", &largs, "learner-restarted");
+    assert_eq!(addr, learner_addr);
+    let s = stage.stats(&learner_addr).expect("stats");
     assert_eq!(get(&s, "resumed_updates"), updates);
     assert_eq!(get(&s, "resumed_policy_version"), version);
     assert_eq!(
@@ -205,8 +165,8 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
         LIMIT,
         || {
             assert!(learner.alive() && actor.alive());
-            let l = rt.block_on(stats(&learner_addr)).expect("learner");
-            let a = rt.block_on(stats(&actor_addr)).expect("actor");
+            let l = stage.stats(&learner_addr).expect("learner");
+            let a = stage.stats(&actor_addr).expect("actor");
             get(&l, "updates_total") >= updates + 10.0 && get(&a, "policy_version") >= republished
         },
     );
@@ -223,11 +183,8 @@ fn a_killed_learner_resumes_from_its_checkpoint() {
 /// and go on collecting. Lost: the learner's weights and optimiser state (replay data is kept).
 #[test]
 fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follow() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
-    let run = run_name("fkf");
-    let cfg = write_config(d, 2);
-    let rt = rt();
+    let stage = Stage::new("fkf", 2);
+    let d = stage.path();
     // A run folder of a long run: a million versions published (a file from before lineages,
     // so the learner draws its lineage at start).
     const LONG_RUN: f64 = 1_000_000.0;
@@ -237,33 +194,27 @@ fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follo
         "{\"reserved\": 1000000}",
     )
     .expect("reservation");
-    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 2), d, "replay");
-    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let largs = learner_args(d, &cfg, &run, &replay_addr, 2);
-    let mut learner = Proc::spawn("learner", &largs, d, "learner");
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let spawn_actor = |i: usize, transport: &str, name: &str| {
-        let mut p = Proc::spawn(
-            "actor-worker",
-            &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, i, transport, 2),
-            d,
-            name,
-        );
-        let addr = wait_addr(&d.join(format!("actor-{i}.addr")), &mut p);
-        (p, addr)
+    let (mut replay, replay_addr) = stage.start("replay-server", &stage.replay_args(), "replay");
+    let largs = stage.learner_args(&replay_addr);
+    let (mut learner, learner_addr) = stage.start("learner", &largs, "learner");
+    let spawn_actor = |i: usize, transport: &str, log: &str| {
+        let args = stage.actor_args(&replay_addr, &learner_addr, i, transport);
+        stage.start("actor-worker", &args, log)
     };
     let (mut a0, a0_addr) = spawn_actor(0, "shm", "actor-0");
     let (mut a1, a1_addr) = spawn_actor(1, "grpc", "actor-1");
     let actors = [a0_addr.as_str(), a1_addr.as_str()];
     let lineage_of = |addr: &str| {
-        rt.block_on(stats(addr))
+        stage
+            .stats(addr)
             .map(|s| s.labels.get(LINEAGE_LABEL).cloned().unwrap_or_default())
     };
     let first = lineage_of(&learner_addr).expect("learner");
     eventually("both actors hold the long run's policies", LIMIT, || {
         assert!(learner.alive() && a0.alive() && a1.alive());
         actors.iter().all(|a| {
-            rt.block_on(stats(a))
+            stage
+                .stats(a)
                 .is_some_and(|s| get(&s, "policy_version") > LONG_RUN)
                 && lineage_of(a).as_ref() == Some(&first)
         })
@@ -271,24 +222,15 @@ fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follo
     learner.kill();
     std::fs::remove_dir_all(d.join("run")).expect("the run folder lost");
     // As `acrnav run` does before a restart: the dead learner's iceoryx2 node goes.
-    let _ = acrnav_proto::shm::cleanup_stale(&run);
+    let _ = acrnav_proto::shm::cleanup_stale(&stage.run);
     let acked_at_kill: Vec<f64> = actors
         .iter()
-        .map(|a| {
-            get(
-                &rt.block_on(stats(a)).expect("actor"),
-                "transitions_acked_total",
-            )
-        })
+        .map(|a| get(&stage.stats(a).expect("actor"), "transitions_acked_total"))
         .collect();
 
-    restart_addr_file(d, "learner.addr");
     let largs = with(largs, "--listen", &learner_addr);
-    let mut learner = Proc::spawn("learner", &largs, d, "learner-restarted");
-    assert_eq!(
-        wait_addr(&d.join("learner.addr"), &mut learner),
-        learner_addr
-    );
+    let (mut learner, addr) = stage.start("learner", &largs, "learner-restarted");
+    assert_eq!(addr, learner_addr);
     let second = lineage_of(&learner_addr).expect("learner");
     assert_ne!(
         second, first,
@@ -301,9 +243,9 @@ fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follo
         LIMIT,
         || {
             assert!(learner.alive() && a0.alive() && a1.alive());
-            let l = rt.block_on(stats(&learner_addr)).expect("learner");
+            let l = stage.stats(&learner_addr).expect("learner");
             actors.iter().zip(&acked_at_kill).all(|(a, &acked)| {
-                rt.block_on(stats(a)).is_some_and(|s| {
+                stage.stats(a).is_some_and(|s| {
                     get(&s, "policy_version") < LONG_RUN
                         && get(&s, "transitions_acked_total") > acked + 100.0
                 }) && lineage_of(a).as_ref() == Some(&second)
@@ -312,7 +254,7 @@ fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follo
     );
     let versions: Vec<f64> = actors
         .iter()
-        .map(|a| get(&rt.block_on(stats(a)).expect("actor"), "policy_version"))
+        .map(|a| get(&stage.stats(a).expect("actor"), "policy_version"))
         .collect();
     eprintln!(
         "learner killed and its run folder lost: lineage {first} (versions above {LONG_RUN}) replaced by {second}; the actors hold versions {versions:?} of it and collect on"
@@ -326,32 +268,18 @@ fn a_learner_that_lost_its_run_folder_starts_a_new_lineage_that_the_actors_follo
 /// Lost: the transitions inserted after the last checkpoint (`--checkpoint-every-s`).
 #[test]
 fn a_killed_replay_server_restores_its_checkpoint_and_clients_reconnect() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
-    let run = run_name("fkr");
-    let cfg = write_config(d, 1);
-    let rt = rt();
-    let rargs = with(replay_args(d, &run, 1), "--checkpoint-every-s", "0.5");
-    let mut replay = Proc::spawn("replay-server", &rargs, d, "replay");
-    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let mut learner = Proc::spawn(
-        "learner",
-        &learner_args(d, &cfg, &run, &replay_addr, 1),
-        d,
-        "learner",
-    );
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let mut actor = Proc::spawn(
-        "actor-worker",
-        &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, 0, "grpc", 1),
-        d,
-        "actor-0",
-    );
+    let stage = Stage::new("fkr", 1);
+    let rargs = with(stage.replay_args(), "--checkpoint-every-s", "0.5");
+    let (mut replay, replay_addr) = stage.start("replay-server", &rargs, "replay");
+    let (mut learner, learner_addr) =
+        stage.start("learner", &stage.learner_args(&replay_addr), "learner");
+    let aargs = stage.actor_args(&replay_addr, &learner_addr, 0, "grpc");
+    let (mut actor, _) = stage.start("actor-worker", &aargs, "actor-0");
     let mut checkpointed = 0.0;
     eventually("a replay checkpoint and 10 updates", LIMIT, || {
         assert!(learner.alive() && actor.alive() && replay.alive());
-        let r = rt.block_on(stats(&replay_addr)).expect("replay");
-        let l = rt.block_on(stats(&learner_addr)).expect("learner");
+        let r = stage.stats(&replay_addr).expect("replay");
+        let l = stage.stats(&learner_addr).expect("learner");
         checkpointed = r
             .gauges
             .get("last_checkpoint_transitions")
@@ -359,21 +287,20 @@ fn a_killed_replay_server_restores_its_checkpoint_and_clients_reconnect() {
             .unwrap_or(0.0);
         checkpointed >= 400.0 && get(&l, "updates_total") >= 10.0
     });
-    let before = rt.block_on(stats(&replay_addr)).expect("replay");
+    let before = stage.stats(&replay_addr).expect("replay");
     replay.kill();
     let size_at_kill = get(&before, "buffer_size");
     let updates_at_kill = get(
-        &rt.block_on(stats(&learner_addr)).expect("learner"),
+        &stage.stats(&learner_addr).expect("learner"),
         "updates_total",
     );
     // Down for a while: clients must keep retrying, not hang or exit.
     std::thread::sleep(Duration::from_secs(2));
     assert!(learner.alive() && actor.alive());
-    restart_addr_file(d, "replay.addr");
     let rargs = with(rargs, "--listen", &replay_addr);
-    let mut replay = Proc::spawn("replay-server", &rargs, d, "replay-restarted");
-    assert_eq!(wait_addr(&d.join("replay.addr"), &mut replay), replay_addr);
-    let r = rt.block_on(stats(&replay_addr)).expect("replay stats");
+    let (mut replay, addr) = stage.start("replay-server", &rargs, "replay-restarted");
+    assert_eq!(addr, replay_addr);
+    let r = stage.stats(&replay_addr).expect("replay stats");
     let restored = get(&r, "restored_transitions");
     assert!(
         restored >= checkpointed && restored <= size_at_kill,
@@ -384,8 +311,8 @@ fn a_killed_replay_server_restores_its_checkpoint_and_clients_reconnect() {
         LIMIT,
         || {
             assert!(learner.alive() && actor.alive() && replay.alive());
-            let r = rt.block_on(stats(&replay_addr)).expect("replay");
-            let l = rt.block_on(stats(&learner_addr)).expect("learner");
+            let r = stage.stats(&replay_addr).expect("replay");
+            let l = stage.stats(&learner_addr).expect("learner");
             get(&r, "inserted_grpc_total") > 0.0
                 && get(&r, "sampled_total") > 0.0
                 && get(&l, "updates_total") > updates_at_kill + 5.0
@@ -461,27 +388,24 @@ impl Drop for Tmpfs {
 /// likewise stops the learner with the file named. Lost: nothing already checkpointed.
 #[test]
 fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
+    let stage = Stage::new("fkd", 1);
+    let d = stage.path();
     let ck = d.join("ckdisk");
     // 1 MiB: room for one checkpoint of 500 transitions (~183 KB) and not for 4000 (~1.5 MB).
     let Some(_tmpfs) = Tmpfs::mount(&ck, "1m") else {
         panic!("mounting a tmpfs needs root (CI runs as root); run this test as root");
     };
-    let run = run_name("fkd");
     let args = with(
         with(
-            replay_args(d, &run, 1),
+            stage.replay_args(),
             "--checkpoint-dir",
             &ck.display().to_string(),
         ),
         "--checkpoint-on-exit",
         "false",
     );
-    let mut replay = Proc::spawn("replay-server", &args, d, "replay");
-    let addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let rt = rt();
-    rt.block_on(async {
+    let (mut replay, addr) = stage.start("replay-server", &args, "replay");
+    stage.rt.block_on(async {
         let mut c = acrnav_ops::connect::Connector::insecure()
             .max_wait(Duration::from_secs(20))
             .replay(&addr)
@@ -529,7 +453,6 @@ fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
     bytes[mid] ^= 0x5A;
     std::fs::write(ck2.join("replay.bin"), &bytes).expect("write corrupt");
     let args = with(args, "--checkpoint-dir", &ck2.display().to_string());
-    restart_addr_file(d, "replay.addr");
     let mut bad = Proc::spawn("replay-server", &args, d, "replay-corrupt");
     let status = bad.wait_exit(Duration::from_secs(120));
     assert!(
@@ -548,7 +471,6 @@ fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
     );
 
     // A corrupt learner checkpoint: the learner refuses to start and names the file.
-    let cfg = write_config(d, 1);
     let lck = d.join("run/learner");
     std::fs::create_dir_all(&lck).expect("dir");
     std::fs::write(
@@ -559,7 +481,7 @@ fn a_full_disk_and_corrupt_checkpoints_are_refused_keeping_the_previous() {
     std::fs::write(lck.join("agent.json"), "{ not json").expect("agent.json");
     let mut l = Proc::spawn(
         "learner",
-        &learner_args(d, &cfg, &run, "127.0.0.1:1", 1),
+        &stage.learner_args("127.0.0.1:1"),
         d,
         "learner-corrupt",
     );

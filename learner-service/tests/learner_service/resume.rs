@@ -3,36 +3,21 @@
 
 use std::time::Duration;
 
-use super::common::{
-    Proc, actor_args, eventually, get, learner_args, replay_args, rt, run_name, stats, wait_addr,
-    write_config,
-};
+use super::common::{Stage, eventually, get};
 
 #[test]
 fn a_restarted_learner_resumes_its_step_and_policy_version() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let d = dir.path();
-    let run = run_name("res");
-    let cfg = write_config(d, 1);
-    let rt = rt();
-    let mut replay = Proc::spawn("replay-server", &replay_args(d, &run, 1), d, "replay");
-    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let mut learner = Proc::spawn(
-        "learner",
-        &learner_args(d, &cfg, &run, &replay_addr, 1),
-        d,
-        "learner",
-    );
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let mut actor = Proc::spawn(
-        "actor-worker",
-        &actor_args(d, &cfg, &run, &replay_addr, &learner_addr, 0, "grpc", 1),
-        d,
-        "actor-0",
-    );
+    let stage = Stage::new("res", 1);
+    let d = stage.path();
+    let (mut replay, replay_addr) = stage.start("replay-server", &stage.replay_args(), "replay");
+    let largs = stage.learner_args(&replay_addr);
+    let (mut learner, learner_addr) = stage.start("learner", &largs, "learner");
+    let aargs = stage.actor_args(&replay_addr, &learner_addr, 0, "grpc");
+    let (mut actor, _) = stage.start("actor-worker", &aargs, "actor-0");
     eventually("10 learner updates", Duration::from_secs(240), || {
         assert!(actor.alive() && learner.alive());
-        rt.block_on(stats(&learner_addr))
+        stage
+            .stats(&learner_addr)
             .is_some_and(|l| get(&l, "updates_total") >= 10.0)
     });
     assert!(learner.terminate(), "learner did not stop cleanly");
@@ -46,15 +31,8 @@ fn a_restarted_learner_resumes_its_step_and_policy_version() {
     );
     assert!(updates >= 10.0 && version >= 1.0, "{state}");
 
-    std::fs::remove_file(d.join("learner.addr")).expect("remove addr");
-    let mut learner = Proc::spawn(
-        "learner",
-        &learner_args(d, &cfg, &run, &replay_addr, 1),
-        d,
-        "learner2",
-    );
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let s = rt.block_on(stats(&learner_addr)).expect("stats");
+    let (mut learner, learner_addr) = stage.start("learner", &largs, "learner2");
+    let s = stage.stats(&learner_addr).expect("stats");
     assert!(
         get(&s, "updates_total") >= updates,
         "resumed at {} < {updates}",
@@ -65,7 +43,8 @@ fn a_restarted_learner_resumes_its_step_and_policy_version() {
         "updates continue after the restart",
         Duration::from_secs(120),
         || {
-            rt.block_on(stats(&learner_addr))
+            stage
+                .stats(&learner_addr)
                 .is_some_and(|l| get(&l, "updates_total") > updates)
         },
     );

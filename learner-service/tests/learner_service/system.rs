@@ -10,10 +10,7 @@ use acrnav_proto::v1::SampleRequest;
 use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_check_response::ServingStatus;
 
-use super::common::{
-    Proc, actor_args, eventually, get, learner_args, replay_args_dim, rt, run_name, stats,
-    wait_addr, write_config_with,
-};
+use super::common::{Proc, Stage, eventually, get};
 
 const ACTORS: usize = 3;
 
@@ -50,53 +47,18 @@ fn stacked_observation_flows_through_both_transports() {
 }
 
 fn system_run(tag: &str, extra: &str, obs_dim: usize) {
-    let mut dir = tempfile::tempdir().expect("temp dir");
-    if std::env::var_os("ACRNAV_KEEP_TEST_DIRS").is_some() {
-        dir.disable_cleanup(true);
-        eprintln!("keeping {}", dir.path().display());
-    }
-    let d = dir.path();
-    let run = run_name(tag);
-    let cfg = write_config_with(d, ACTORS, extra);
-    let rt = rt();
-
-    let mut replay = Proc::spawn(
-        "replay-server",
-        &replay_args_dim(d, &run, ACTORS, obs_dim),
-        d,
-        "replay",
-    );
-    let replay_addr = wait_addr(&d.join("replay.addr"), &mut replay);
-    let mut learner = Proc::spawn(
-        "learner",
-        &learner_args(d, &cfg, &run, &replay_addr, ACTORS),
-        d,
-        "learner",
-    );
-    let learner_addr = wait_addr(&d.join("learner.addr"), &mut learner);
-    let mut actors: Vec<Proc> = (0..ACTORS)
+    let stage = Stage::with_config(tag, ACTORS, extra, obs_dim);
+    let (d, rt) = (stage.path(), &stage.rt);
+    let (mut replay, replay_addr) = stage.start("replay-server", &stage.replay_args(), "replay");
+    let (mut learner, learner_addr) =
+        stage.start("learner", &stage.learner_args(&replay_addr), "learner");
+    let (mut actors, actor_addrs): (Vec<Proc>, Vec<String>) = (0..ACTORS)
         .map(|i| {
             let transport = if i < 2 { "shm" } else { "grpc" };
-            Proc::spawn(
-                "actor-worker",
-                &actor_args(
-                    d,
-                    &cfg,
-                    &run,
-                    &replay_addr,
-                    &learner_addr,
-                    i,
-                    transport,
-                    ACTORS,
-                ),
-                d,
-                &format!("actor-{i}"),
-            )
+            let args = stage.actor_args(&replay_addr, &learner_addr, i, transport);
+            stage.start("actor-worker", &args, &format!("actor-{i}"))
         })
-        .collect();
-    let actor_addrs: Vec<String> = (0..ACTORS)
-        .map(|i| wait_addr(&d.join(format!("actor-{i}.addr")), &mut actors[i]))
-        .collect();
+        .unzip();
 
     assert!(
         rt.block_on(serving(&replay_addr)),
@@ -119,16 +81,17 @@ fn system_run(tag: &str, extra: &str, obs_dim: usize) {
                 assert!(a.alive(), "{} died; see {}.log", a.name, a.name);
             }
             assert!(learner.alive(), "the learner died");
-            let Some(r) = rt.block_on(stats(&replay_addr)) else {
+            let Some(r) = stage.stats(&replay_addr) else {
                 return false;
             };
-            let Some(l) = rt.block_on(stats(&learner_addr)) else {
+            let Some(l) = stage.stats(&learner_addr) else {
                 return false;
             };
             let versions: Vec<f64> = actor_addrs
                 .iter()
                 .map(|a| {
-                    rt.block_on(stats(a))
+                    stage
+                        .stats(a)
                         .map_or(0.0, |s| get(&s, "policy_updates_total"))
                 })
                 .collect();
@@ -187,24 +150,25 @@ fn system_run(tag: &str, extra: &str, obs_dim: usize) {
 
     // Learner step advances.
     let step1 = get(
-        &rt.block_on(stats(&learner_addr)).expect("learner stats"),
+        &stage.stats(&learner_addr).expect("learner stats"),
         "updates_total",
     );
     eventually("the learner step advances", Duration::from_secs(60), || {
-        rt.block_on(stats(&learner_addr))
+        stage
+            .stats(&learner_addr)
             .is_some_and(|l| get(&l, "updates_total") > step1)
     });
 
     // Stop the actors: then every transition they had acknowledged is in the server.
     let mut acked = 0.0;
     for (i, a) in actors.iter_mut().enumerate() {
-        let s = rt.block_on(stats(&actor_addrs[i])).expect("actor stats");
+        let s = stage.stats(&actor_addrs[i]).expect("actor stats");
         assert!(get(&s, "env_steps_total") > 0.0);
         assert!(a.terminate(), "{} did not exit cleanly on SIGTERM", a.name);
     }
     // Their final counts are in their logs' last line; the server's per-actor view must match
     // what the actors sent, and the totals must add up across transports.
-    let r = rt.block_on(stats(&replay_addr)).expect("replay stats");
+    let r = stage.stats(&replay_addr).expect("replay stats");
     let total = get(&r, "inserted_total");
     assert_eq!(
         total,
@@ -245,6 +209,6 @@ fn system_run(tag: &str, extra: &str, obs_dim: usize) {
         .expect("the policy carries its env config");
     assert_eq!(env.observation.obs_dim(env.lidar.sectors), obs_dim);
     assert!(replay.terminate(), "the replay-server did not exit cleanly");
-    let cleanup = acrnav_proto::shm::cleanup_stale(&run).expect("iceoryx2 node listing");
+    let cleanup = acrnav_proto::shm::cleanup_stale(&stage.run).expect("iceoryx2 node listing");
     assert_eq!(cleanup.removed, 0, "stale iceoryx2 nodes were left behind");
 }
