@@ -182,6 +182,12 @@ RUNS=(
   "ablations/budget-2400k-ddpg-s0 configs/ablations/nav-budget-2400k.toml ddpg 0 DDPG budget-2400k"
   "ablations/budget-2400k-ddpg-s1 configs/ablations/nav-budget-2400k.toml ddpg 1 DDPG budget-2400k"
   "ablations/budget-2400k-ddpg-s2 configs/ablations/nav-budget-2400k.toml ddpg 2 DDPG budget-2400k"
+  # Round 18 (results/navigation.md, Next): the 2.4M steps at half the updates, 0.125 per step
+  # (the 1.2M recipe's 297 504 updates on twice its data), 3 seeds, judged paired against ACR-TD3
+  # at 2.4M and at 1.2M; stated before its runs.
+  "ablations/budget-2400k-utd0125-s0 configs/ablations/nav-budget-2400k-utd0125.toml acr-td3 0 ACR-TD3 2400k-updates-0.125"
+  "ablations/budget-2400k-utd0125-s1 configs/ablations/nav-budget-2400k-utd0125.toml acr-td3 1 ACR-TD3 2400k-updates-0.125"
+  "ablations/budget-2400k-utd0125-s2 configs/ablations/nav-budget-2400k-utd0125.toml acr-td3 2 ACR-TD3 2400k-updates-0.125"
 )
 
 one() { # archive name, config, algo, seed, label...

@@ -11,7 +11,8 @@ seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the adoption 
 reads (its CI above zero). A second table compares every algorithm at the recipe's budget since
 round 14 (1.2M steps, configs/nav.toml; labels `<algorithm> budget-1200k`) with ACR-TD3 there: the
 headline's comparison. A third compares the budget ablations (AGAINST_BUDGET: that budget's
-update count on 600k steps, and twice the budget) with the same reference. Once an algorithm
+update count on 600k steps, twice the budget, and twice the budget's data at the 1.2M budget's
+update count) with the same reference, and AGAINST_DOUBLED with ACR-TD3 at 2.4M. Once an algorithm
 other than ACR-TD3 has runs at twice the budget (labels `<algorithm> budget-2400k`, round 17), a
 fourth compares every algorithm there with ACR-TD3 there, and a fifth each algorithm at 2.4M
 with itself at 1.2M.
@@ -35,7 +36,9 @@ BUDGET_TITLE = "At the recipe's budget (1.2M steps)"
 DOUBLED_TITLE = "At twice the budget (2.4M steps)"
 # Recipes judged against the recipe at its 1.2M budget, not against 600k (results/navigation.md):
 # the 1.2M budget's update count on 600k steps (round 15: updates or data), and twice the budget.
-AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k"]
+AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k", "ACR-TD3 2400k-updates-0.125"]
+# Recipes judged against ACR-TD3 at twice the budget too (round 18: its data at half the updates).
+AGAINST_DOUBLED = ["ACR-TD3 2400k-updates-0.125"]
 
 
 def load(path):
@@ -115,6 +118,15 @@ def budget_table(runs, order, suffix, title, reference_text):
     table(runs, reference, [reference] + [l for l in labels if l != reference])
 
 
+def ablation_table(runs, reference, labels, heading, text):
+    """The labels of `labels` that have runs against `reference`, under `heading` and `text`."""
+    against = [l for l in labels if l in runs]
+    if reference not in runs or not against:
+        return
+    print(f"\n## {heading}: against {reference}\n\n{text}\n")
+    table(runs, reference, [reference] + against)
+
+
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
     runs = {}  # label -> {seed: (seven, six, worlds, run)}
@@ -149,23 +161,26 @@ def main():
     # 1.2M against ACR-TD3 at 1.2M.
     budget_table(runs, order, BUDGET_SUFFIX, BUDGET_TITLE,
                  "the recipe at 1.2M steps (configs/nav.toml), the headline's budget")
-    reference = RECIPE + BUDGET_SUFFIX
-    against = [l for l in AGAINST_BUDGET if l in runs]
-    if reference in runs and against:
-        print(
-            f"\n## Budget ablations: against {reference}\n\n"
-            "Recipes judged against the recipe at 1.2M steps. `updates-0.5`: 600k steps at 0.5 "
+    ablation_table(
+        runs, RECIPE + BUDGET_SUFFIX, AGAINST_BUDGET, "Budget ablations",
+        "Recipes judged against the recipe at 1.2M steps. `updates-0.5`: 600k steps at 0.5 "
             "updates per step, the 1.2M recipe's update count on half its data (level by Welch "
             "says the updates made the budget's gain, lower says the data did). `budget-2400k`: "
-            "2.4M steps at 0.25 (adopted if the paired CI lies above zero).\n"
-        )
-        table(runs, reference, [reference] + against)
+            "2.4M steps at 0.25 (adopted if the paired CI lies above zero). "
+            "`2400k-updates-0.125`: 2.4M steps at 0.125, the 1.2M recipe's update count on twice "
+            "its data (round 18: data alone helps if the paired CI lies above zero).",
+    )
     # Round 17: every algorithm at twice the budget against ACR-TD3 there (the comparison the
     # headline would move to), and each algorithm at 2.4M against itself at 1.2M.
     budget_table(runs, order, DOUBLED_SUFFIX, DOUBLED_TITLE,
                  "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml)")
     doubled = [l for l in order if l.endswith(DOUBLED_SUFFIX)]
     doubled_ref = RECIPE + DOUBLED_SUFFIX
+    ablation_table(
+        runs, doubled_ref, AGAINST_DOUBLED, "Update ablations at 2.4M steps",
+        "`2400k-updates-0.125`: the same 2.4M steps at half the updates (round 18: equivalent "
+        "if the paired CI contains zero and its lower end lies above -1.5 points).",
+    )
     # ACR-TD3's own is the budget ablations' table above.
     gains = [
         l for l in doubled

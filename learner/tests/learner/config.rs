@@ -226,3 +226,22 @@ fn the_2400k_ablation_is_the_recipe_with_twice_its_budget() {
         "nav-budget-2400k.toml differs from nav.toml beyond the budget and checkpoint_replay"
     );
 }
+
+/// Round 18's half updates (`configs/ablations/nav-budget-2400k-utd0125.toml`) are the 2.4M
+/// ablation with half its update ratio, the 1.2M recipe's update count, nothing else.
+#[test]
+fn the_2400k_half_updates_ablation_is_the_2400k_one_at_half_its_update_ratio() {
+    let (recipe, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
+    let (_, mut half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
+    let updates = |c: &TrainConfig| c.train.total_env_steps as f64 * c.train.updates_per_step;
+    assert_eq!(updates(&half), updates(&recipe));
+    assert_eq!(
+        half.train.updates_per_step * 2.0,
+        long.train.updates_per_step
+    );
+    half.train.updates_per_step = long.train.updates_per_step;
+    assert_eq!(
+        half, long,
+        "nav-budget-2400k-utd0125.toml differs from nav-budget-2400k.toml beyond updates_per_step"
+    );
+}
