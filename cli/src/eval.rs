@@ -443,23 +443,7 @@ pub fn test_tables(groups: &[Group<'_>]) -> String {
         }
         let _ = writeln!(md);
     }
-    let _ = writeln!(
-        md,
-        "## Path efficiency of successful episodes: path length / start-goal distance (1 = straight line)\n"
-    );
-    let _ = writeln!(md, "| Method | Env1 | Env2 | Env3 |");
-    let _ = writeln!(md, "|---|---|---|---|");
-    for g in groups {
-        let mut row = format!("| {} |", g.label);
-        for e in TEST_SCENARIOS {
-            let _ = write!(
-                row,
-                " {} |",
-                fmt_stat(g.stat(e, |s| s.mean_path_efficiency), false)
-            );
-        }
-        let _ = writeln!(md, "{row}");
-    }
+    md.push_str(&path_table(groups, &TEST_SCENARIOS));
     md.push('\n');
     md.push_str(&outcome_table(groups, &TEST_SCENARIOS));
     md.push_str(&impact_table(groups, &TEST_SCENARIOS));
@@ -523,6 +507,28 @@ fn table_head(md: &mut String, title: &str, scenarios: &[&str]) {
         rule.push_str("---|");
     }
     let _ = writeln!(md, "{head}\n{rule}");
+}
+
+/// Path efficiency of the successful episodes per scenario, mean over seeds ± 95 % CI.
+fn path_table(groups: &[Group<'_>], scenarios: &[&str]) -> String {
+    let mut md = String::new();
+    table_head(
+        &mut md,
+        "Path efficiency of successful episodes: path length / start-goal distance (1 = straight line)",
+        scenarios,
+    );
+    for g in groups {
+        let mut row = format!("| {} |", g.label);
+        for e in scenarios {
+            let _ = write!(
+                row,
+                " {} |",
+                fmt_stat(g.stat(e, |s| s.mean_path_efficiency), false)
+            );
+        }
+        let _ = writeln!(md, "{row}");
+    }
+    md
 }
 
 /// Collision split, timeouts and spinning, mean over seeds.
@@ -604,6 +610,8 @@ pub fn scenario_table(groups: &[Group<'_>], title: &str, only: Option<&[String]>
     md.push('\n');
     md.push_str(&outcome_table(groups, &refs));
     md.push_str(&impact_table(groups, &refs));
+    md.push('\n');
+    md.push_str(&path_table(groups, &refs));
     md
 }
 
@@ -819,6 +827,11 @@ mod tests {
         assert!(
             !val.contains("env3 |"),
             "test worlds stay out of the validation table: {val}"
+        );
+        assert!(
+            val.contains("## Path efficiency")
+                && val.contains("| ACR-TD3 | 1.100 ± 0.000 (3 seeds) |"),
+            "the validation worlds' path efficiency: {val}"
         );
     }
 

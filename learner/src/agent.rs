@@ -185,6 +185,21 @@ pub fn randn(rng: &mut impl Rng, shape: [i64; 2]) -> Tensor {
     Tensor::from_slice(&data).view(shape)
 }
 
+/// The bootstrap value from the target critics' values `q` (`[members, n, 1]`):
+/// `w min + (1 - w) max` over the members (`agent.target_min_weight`); `w = 1` is TD3's clipped
+/// double Q, computed as the minimum alone.
+fn bootstrap_value(q: &Tensor, w: f64) -> Tensor {
+    debug_assert!(
+        (0.0..=1.0).contains(&w),
+        "target_min_weight {w} validated in [0, 1]"
+    );
+    let lo = q.amin(0, false);
+    if w >= 1.0 {
+        return lo;
+    }
+    lo * w + q.amax(0, false) * (1.0 - w)
+}
+
 fn scalar(t: &Tensor) -> f64 {
     t.double_value(&[])
 }
@@ -386,6 +401,7 @@ impl Agent {
     fn update_deterministic(&mut self, batch: &TensorBatch) -> UpdateStats {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
+        let min_weight = cfg.target_min_weight;
         let smoothing = self.algo != Algo::Ddpg;
         let delay = self.algo.actor_every(cfg.policy_delay);
         let (noise_std, noise_clip) = (cfg.target_noise, cfg.target_noise_clip);
@@ -401,10 +417,10 @@ impl Agent {
             if let Some(noise) = &noise {
                 next_a = (next_a + noise).clamp(-1.0, 1.0);
             }
-            let q = self
-                .target_critics
-                .forward_all(&batch.next_obs, &next_a)
-                .amin(0, false);
+            let q = bootstrap_value(
+                &self.target_critics.forward_all(&batch.next_obs, &next_a),
+                min_weight,
+            );
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * q
         });
         let mut stats = self.critic_step(batch, &target_q);
@@ -456,6 +472,7 @@ impl Agent {
     fn update_sac(&mut self, batch: &TensorBatch) -> UpdateStats {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
+        let min_weight = cfg.target_min_weight;
         let n = batch.rewards.size()[0];
         let eps_next = randn(&mut self.rng, [n, ACT_DIM as i64]);
         let eps = randn(&mut self.rng, [n, ACT_DIM as i64]);
@@ -468,10 +485,10 @@ impl Agent {
         let alpha = log_alpha.exp().detach();
         let target_q = tch::no_grad(|| {
             let (na, nlogp) = actor.sample(&batch.next_obs, &eps_next);
-            let q = self
-                .target_critics
-                .forward_all(&batch.next_obs, &na)
-                .amin(0, false);
+            let q = bootstrap_value(
+                &self.target_critics.forward_all(&batch.next_obs, &na),
+                min_weight,
+            );
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * (q - &alpha * nlogp)
         });
         let mut stats = self.critic_step(batch, &target_q);
@@ -696,5 +713,23 @@ impl Agent {
             self.env.as_ref(),
             &self.actor_parameters(),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two members' values for three transitions: the bootstrap value is the minimum at weight 1
+    /// (TD3), the maximum at 0, and their blend between.
+    #[test]
+    fn bootstrap_value_blends_the_members_minimum_and_maximum() {
+        let q = Tensor::from_slice(&[1.0f32, 5.0, -2.0, 3.0, 2.0, -4.0]).view([2, 3, 1]);
+        let at = |w: f64| -> Vec<f32> {
+            Vec::<f32>::try_from(bootstrap_value(&q, w).view([-1])).expect("values")
+        };
+        assert_eq!(at(1.0), vec![1.0, 2.0, -4.0]);
+        assert_eq!(at(0.0), vec![3.0, 5.0, -2.0]);
+        assert_eq!(at(0.75), vec![1.5, 2.75, -3.5]);
     }
 }

@@ -43,6 +43,14 @@ fn out_of_range_values_name_their_field() {
         ("[agent]\ntau = 0.0", "agent.tau"),
         ("[agent]\nn_step = 0", "agent.n_step"),
         ("[agent]\nn_step = 11", "agent.n_step"),
+        (
+            "[agent]\ntarget_min_weight = 1.5",
+            "agent.target_min_weight",
+        ),
+        (
+            "[agent]\ntarget_min_weight = -0.1",
+            "agent.target_min_weight",
+        ),
         ("[agent]\nhidden = []", "agent.hidden"),
         ("[agent.acr]\nsmooth_coef = -1.0", "agent.acr.smooth_coef"),
         ("[agent.sac]\ninit_alpha = 0.0", "agent.sac.init_alpha"),
