@@ -255,6 +255,11 @@ fn python_args(cfg: &TrainConfig, args: &LearnerBenchArgs, mode: PyMode) -> Resu
         "the PyTorch side measures TD3 and ACR-TD3, not {}",
         cfg.algo.display()
     );
+    ensure!(
+        ag.target_min_weight == 1.0,
+        "the PyTorch side bootstraps from the critics' minimum (TD3's); agent.target_min_weight is {}",
+        ag.target_min_weight
+    );
     let layout = cfg.layout();
     let n = layout.sectors;
     let c = &ag.acr;
