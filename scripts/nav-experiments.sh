@@ -58,6 +58,8 @@ archive() { # run dir, archive dir
   cp "$dir/config.toml" "$dir/metrics.jsonl" "$dir/policy.safetensors" "$dst/"
   [ -f "$dir/curves.png" ] && cp "$dir/curves.png" "$dst/"
   [ -f "$dir/run.json" ] && cp "$dir/run.json" "$dst/"
+  # How many sittings trained it: a resumed run is another draw of its seed (round 17).
+  [ -f "$dst/run.json" ] && python3 scripts/record-sittings.py "$dir" "$dst"
   rm -rf "$dst/eval"
   # eval.json and eval.md of every set; the trajectory pictures of the test worlds only (size).
   for set in val val-cross test test-path; do
