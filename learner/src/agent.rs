@@ -401,7 +401,6 @@ impl Agent {
     fn update_deterministic(&mut self, batch: &TensorBatch) -> UpdateStats {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
-        let min_weight = cfg.target_min_weight;
         let smoothing = self.algo != Algo::Ddpg;
         let delay = self.algo.actor_every(cfg.policy_delay);
         let (noise_std, noise_clip) = (cfg.target_noise, cfg.target_noise_clip);
@@ -419,7 +418,7 @@ impl Agent {
             }
             let q = bootstrap_value(
                 &self.target_critics.forward_all(&batch.next_obs, &next_a),
-                min_weight,
+                cfg.target_min_weight,
             );
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * q
         });
@@ -472,7 +471,6 @@ impl Agent {
     fn update_sac(&mut self, batch: &TensorBatch) -> UpdateStats {
         let cfg = &self.cfg;
         let (gamma, scale, tau) = (cfg.bootstrap_discount(), cfg.reward_scale, cfg.tau);
-        let min_weight = cfg.target_min_weight;
         let n = batch.rewards.size()[0];
         let eps_next = randn(&mut self.rng, [n, ACT_DIM as i64]);
         let eps = randn(&mut self.rng, [n, ACT_DIM as i64]);
@@ -487,7 +485,7 @@ impl Agent {
             let (na, nlogp) = actor.sample(&batch.next_obs, &eps_next);
             let q = bootstrap_value(
                 &self.target_critics.forward_all(&batch.next_obs, &na),
-                min_weight,
+                cfg.target_min_weight,
             );
             &batch.rewards * scale + (1.0 - &batch.terminated) * gamma * (q - &alpha * nlogp)
         });

@@ -213,15 +213,14 @@ pub struct AgentConfig {
     pub policy_delay: u32,
     /// TD3: std of target policy smoothing noise, in tanh units (0.2, as TD3).
     pub target_noise: f64,
-    /// Twin critics (TD3, ACR-TD3, SAC): the bootstrap value is `w min + (1 - w) max` of the two
-    /// target critics. 1 is TD3's clipped double Q, the paper's (its eq. 1-2) and the default;
-    /// below 1 the target is less pessimistic (the weighted double Q of WD3, He and Hou 2020).
-    /// Kept reachable for the path-length question of `results/navigation.md` (the twin-critic
-    /// algorithms detour where DDPG, with one critic, does not). DDPG has one critic, so it
-    /// reads the same either way.
-    pub target_min_weight: f64,
     /// TD3: clip of that noise (0.5, as TD3).
     pub target_noise_clip: f64,
+    /// Twin critics (TD3, ACR-TD3, SAC): the bootstrap value is `w min + (1 - w) max` of the two
+    /// target critics. 1 is TD3's clipped double Q, the paper's (its eq. 1-2) and the default;
+    /// below 1 the target is less pessimistic. Kept reachable for the path-length question of
+    /// `results/navigation.md` (the twin-critic algorithms detour where DDPG, with one critic,
+    /// does not). DDPG has one critic, so it reads the same either way.
+    pub target_min_weight: f64,
     /// Deterministic algorithms: std of Gaussian exploration noise, in tanh units (0.1, as TD3).
     pub exploration_noise: f64,
     /// Element type of the learner's matrix products (see [`MatmulPrecision`]; fp32 by default).
@@ -245,8 +244,8 @@ impl Default for AgentConfig {
             reward_scale: 0.01,
             policy_delay: 2,
             target_noise: 0.2,
-            target_min_weight: 1.0,
             target_noise_clip: 0.5,
+            target_min_weight: 1.0,
             exploration_noise: 0.1,
             matmul: MatmulPrecision::F32,
             acr: AcrConfig::default(),

@@ -243,11 +243,11 @@ pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
 /// [`Proc`]s, so that they are killed before the folder goes; `ACRNAV_KEEP_TEST_DIRS=1` keeps
 /// the folder (its path is printed).
 pub struct Stage {
-    pub dir: tempfile::TempDir,
+    dir: tempfile::TempDir,
     pub run: String,
-    pub cfg: PathBuf,
-    pub actors: usize,
-    pub obs_dim: usize,
+    cfg: PathBuf,
+    actors: usize,
+    obs_dim: usize,
     pub rt: tokio::runtime::Runtime,
 }
 
