@@ -190,6 +190,12 @@ RUNS=(
   "ablations/budget-2400k-utd0125-s0 configs/ablations/nav-budget-2400k-utd0125.toml acr-td3 0 ACR-TD3 2400k-updates-0.125"
   "ablations/budget-2400k-utd0125-s1 configs/ablations/nav-budget-2400k-utd0125.toml acr-td3 1 ACR-TD3 2400k-updates-0.125"
   "ablations/budget-2400k-utd0125-s2 configs/ablations/nav-budget-2400k-utd0125.toml acr-td3 2 ACR-TD3 2400k-updates-0.125"
+  # Round 19 (results/navigation.md, Next): a less pessimistic target for the twin critics,
+  # agent.target_min_weight 0.75 on round 18's 2.4M steps at 0.125 updates per step, 3 seeds,
+  # judged paired against round 18 on path efficiency and success; stated before its runs.
+  "ablations/target075-s0 configs/ablations/nav-budget-2400k-utd0125-target075.toml acr-td3 0 ACR-TD3 2400k-updates-0.125-target-0.75"
+  "ablations/target075-s1 configs/ablations/nav-budget-2400k-utd0125-target075.toml acr-td3 1 ACR-TD3 2400k-updates-0.125-target-0.75"
+  "ablations/target075-s2 configs/ablations/nav-budget-2400k-utd0125-target075.toml acr-td3 2 ACR-TD3 2400k-updates-0.125-target-0.75"
 )
 
 one() { # archive name, config, algo, seed, label...

@@ -15,7 +15,9 @@ update count on 600k steps, twice the budget, and twice the budget's data at the
 update count) with the same reference, and AGAINST_DOUBLED with ACR-TD3 at 2.4M. Once an algorithm
 other than ACR-TD3 has runs at twice the budget (labels `<algorithm> budget-2400k`, round 17), a
 fourth compares every algorithm there with ACR-TD3 there, and a fifth each algorithm at 2.4M
-with itself at 1.2M.
+with itself at 1.2M. A sixth judges AGAINST_ROUND_18 (round 19: a less pessimistic target) against
+round 18's runs, on success and on path efficiency (the seven-world mean of each world's mean
+over its successful episodes; lower is more direct), paired by seed.
 
     python3 scripts/val-seven.py [results/runs] > results/val-seven.md
 """
@@ -39,27 +41,28 @@ DOUBLED_TITLE = "At twice the budget (2.4M steps)"
 AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k", "ACR-TD3 2400k-updates-0.125"]
 # Recipes judged against ACR-TD3 at twice the budget too (round 18: its data at half the updates).
 AGAINST_DOUBLED = ["ACR-TD3 2400k-updates-0.125"]
+# Recipes judged against round 18's runs, on path efficiency as well as success (round 19).
+ROUND_18 = "ACR-TD3 2400k-updates-0.125"
+AGAINST_ROUND_18 = ["ACR-TD3 2400k-updates-0.125-target-0.75"]
 
 
 def load(path):
+    """Label, training seed, and per scenario its success rate and mean path efficiency."""
     d = json.load(open(path))
-    return d["label"], d["train_seed"], {r["scenario"]: r["summary"]["success_rate"] for r in d["results"]}
+    summaries = {r["scenario"]: r["summary"] for r in d["results"]}
+    success = {w: s["success_rate"] for w, s in summaries.items()}
+    path = {w: s["mean_path_efficiency"] for w, s in summaries.items()}
+    return d["label"], d["train_seed"], success, path
 
 
-def mean_ci(xs):
-    """`mean ± CI` in percent; a single seed has no interval."""
-    m = 100 * statistics.mean(xs)
+def mean_ci(xs, scale=100, digits=1, sign=""):
+    """`mean ± CI` of `xs` times `scale` (percent by default; `sign="+"` for differences); a
+    single seed has no interval."""
+    m = scale * statistics.mean(xs)
     if len(xs) < 2:
-        return f"{m:.1f} (1 seed)"
-    return f"{m:.1f} ± {100 * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5:.1f}"
-
-
-def signed_ci(xs):
-    """`mean ± CI` in points with the mean's sign (paired differences)."""
-    m = 100 * statistics.mean(xs)
-    if len(xs) < 2:
-        return f"{m:+.1f} (1 seed)"
-    return f"{m:+.1f} ± {100 * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5:.1f}"
+        return f"{m:{sign}.{digits}f} (1 seed)"
+    ci = scale * T95.get(len(xs) - 1, 1.96) * statistics.stdev(xs) / len(xs) ** 0.5
+    return f"{m:{sign}.{digits}f} ± {ci:.{digits}f}"
 
 
 def welch_ci(xs, ys):
@@ -76,6 +79,19 @@ def welch_ci(xs, ys):
     return f"{m:+.1f} ± {100 * t * (vx + vy) ** 0.5:.1f}"
 
 
+def paired(runs, reference, label, field, scale=100, digits=1):
+    """`label`'s per-seed differences in `field` (an index into a seed's tuple) to `reference`,
+    as text, and their mean ± CI (Student t)."""
+    if label == reference:
+        return "(the reference)", "-"
+    base, by_seed = runs[reference], runs[label]
+    diffs = [(s, by_seed[s][field] - base[s][field]) for s in sorted(by_seed) if s in base]
+    if not diffs:
+        return "", "-"
+    text = ", ".join(f"s{s} {scale * d:+.{digits}f}" for s, d in diffs)
+    return text, mean_ci([d for _, d in diffs], scale, digits, "+")
+
+
 def table(runs, reference, order):
     """One Markdown table: each label of `order` against `reference`, paired by seed and Welch."""
     base = runs[reference]
@@ -90,16 +106,27 @@ def table(runs, reference, order):
         def world(name):
             return statistics.mean(by_seed[s][2][name] for s in seeds)
 
-        diffs = [(s, by_seed[s][0] - base[s][0]) for s in seeds if s in base]
-        paired = [f"s{s} {100 * d:+.1f}" for s, d in diffs]
-        paired_txt = ", ".join(paired) if label != reference else "(the reference)"
-        paired_ci = signed_ci([d for _, d in diffs]) if label != reference and diffs else "-"
+        paired_txt, paired_ci = paired(runs, reference, label, 0)
         base_seven = [v[0] for v in base.values()]
         unpaired = welch_ci(seven, base_seven) if label != reference else "-"
         print(
             f"| {label} | {', '.join(str(s) for s in seeds)} | {mean_ci(seven)} "
             f"| {mean_ci(six)} | {100 * world('val-cross'):.1f} "
             f"| {100 * world('val-fast'):.1f} | {100 * world('gen-train'):.1f} | {paired_txt} | {paired_ci} | {unpaired} |"
+        )
+
+
+def path_table(runs, reference, order):
+    """Seven-world path efficiency of each label of `order`, paired by seed with `reference`."""
+    print(f"| recipe | seeds | seven-world path efficiency | paired difference to {reference}, by seed | paired difference, mean ± CI |")
+    print("|---|---|---|---|---|")
+    for label in order:
+        by_seed = runs[label]
+        seeds = sorted(by_seed)
+        paired_txt, paired_ci = paired(runs, reference, label, 4, 1, 3)
+        print(
+            f"| {label} | {', '.join(str(s) for s in seeds)} "
+            f"| {mean_ci([by_seed[s][4] for s in seeds], 1, 3)} | {paired_txt} | {paired_ci} |"
         )
 
 
@@ -118,22 +145,26 @@ def budget_table(runs, order, suffix, title, reference_text):
     table(runs, reference, [reference] + [l for l in labels if l != reference])
 
 
-def ablation_table(runs, reference, labels, heading, text):
-    """The labels of `labels` that have runs against `reference`, under `heading` and `text`."""
+def ablation_table(runs, reference, labels, heading, text, paths=False):
+    """The labels of `labels` that have runs against `reference`, under `heading` and `text`;
+    with `paths`, their path efficiency too."""
     against = [l for l in labels if l in runs]
     if reference not in runs or not against:
         return
     print(f"\n## {heading}: against {reference}\n\n{text}\n")
     table(runs, reference, [reference] + against)
+    if paths:
+        print()
+        path_table(runs, reference, [reference] + against)
 
 
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
-    runs = {}  # label -> {seed: (seven, six, worlds, run)}
+    runs = {}  # label -> {seed: (seven, six, worlds, run, seven-world path efficiency)}
     for d in sorted(glob.glob(f"{root}/nav/*/") + glob.glob(f"{root}/ablations/*/")):
         try:
-            label, seed, val = load(d + "eval/val/eval.json")
-            _, _, cross = load(d + "eval/val-cross/eval.json")
+            label, seed, val, val_path = load(d + "eval/val/eval.json")
+            _, _, cross, cross_path = load(d + "eval/val-cross/eval.json")
         except FileNotFoundError:
             continue
         worlds = dict(val, **cross)
@@ -141,7 +172,9 @@ def main():
             continue
         six = statistics.mean(val.values())
         seven = statistics.mean(worlds.values())
-        runs.setdefault(label, {})[seed] = (seven, six, worlds, d.removeprefix(root + "/").rstrip("/"))
+        path = statistics.mean(dict(val_path, **cross_path).values())
+        run = d.removeprefix(root + "/").rstrip("/")
+        runs.setdefault(label, {})[seed] = (seven, six, worlds, run, path)
     if RECIPE not in runs:
         sys.exit(f"no runs labelled {RECIPE} with eval/val and eval/val-cross under {root}")
     print("# The seven-world validation mean\n")
@@ -180,6 +213,14 @@ def main():
         runs, doubled_ref, AGAINST_DOUBLED, "Update ablations at 2.4M steps",
         "`2400k-updates-0.125`: the same 2.4M steps at half the updates (round 18: equivalent "
         "if the paired CI contains zero and its lower end lies above -1.5 points).",
+    )
+    ablation_table(
+        runs, ROUND_18, AGAINST_ROUND_18, "Target ablations at 2.4M steps and 0.125 updates per step",
+        "`2400k-updates-0.125-target-0.75`: round 18's runs with the target critics' "
+        "0.75 min + 0.25 max in place of their minimum (round 19: adopted if the seven-world path "
+        "efficiency's paired CI lies below zero and the success's paired CI has its lower end "
+        "above -1.5 points).",
+        paths=True,
     )
     # ACR-TD3's own is the budget ablations' table above.
     gains = [

@@ -253,3 +253,20 @@ fn the_2400k_half_updates_ablation_is_the_2400k_one_at_half_its_update_ratio() {
         "nav-budget-2400k-utd0125.toml differs from nav-budget-2400k.toml beyond updates_per_step"
     );
 }
+
+/// Round 19's less pessimistic target (`configs/ablations/nav-budget-2400k-utd0125-target075.toml`)
+/// is round 18's half-updates ablation with `agent.target_min_weight` 0.75, nothing else.
+#[test]
+fn the_target_blend_ablation_is_round_18s_with_a_blended_target() {
+    let (_, half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
+    let (_, mut blend) =
+        the_recipe_and("configs/ablations/nav-budget-2400k-utd0125-target075.toml");
+    assert_eq!(half.agent.target_min_weight, 1.0);
+    assert_eq!(blend.agent.target_min_weight, 0.75);
+    blend.agent.target_min_weight = half.agent.target_min_weight;
+    assert_eq!(
+        blend, half,
+        "nav-budget-2400k-utd0125-target075.toml differs from nav-budget-2400k-utd0125.toml \
+         beyond agent.target_min_weight"
+    );
+}
