@@ -96,6 +96,10 @@ pub struct LoadBenchArgs {
     /// checkpoint writer thread runs; 0 = as the server; unset = the server's default).
     #[arg(long)]
     pub checkpoint_writer_nice: Option<i32>,
+    /// The replay-server's `--checkpoint-write-mb-per-s` (its checkpoint writer's limit, written
+    /// behind; 0 = no limit; unset = the server's default).
+    #[arg(long)]
+    pub checkpoint_write_mb_per_s: Option<f64>,
 }
 
 /// A `kB` field of `/proc/<pid>/status` (`VmRSS`, `VmHWM`), in KiB.
@@ -401,6 +405,9 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
         }
         if let Some(n) = args.checkpoint_writer_nice {
             replay_args.extend(["--checkpoint-writer-nice".into(), n.to_string()]);
+        }
+        if let Some(r) = args.checkpoint_write_mb_per_s {
+            replay_args.extend(["--checkpoint-write-mb-per-s".into(), r.to_string()]);
         }
         procs.push(spawn(
             &replay_bin,
@@ -990,12 +997,17 @@ impl Report<'_> {
             a.min_size_to_sample,
             if a.checkpoint_every_s > 0.0 {
                 format!(
-                    "a checkpoint every {} s, its writer thread {}",
+                    "a checkpoint every {} s, its writer thread {}, {}",
                     a.checkpoint_every_s,
                     a.checkpoint_writer_nice.map_or_else(
                         || "at the server's default nice increment".to_owned(),
                         |n| format!("{n} nice steps below the server"),
-                    )
+                    ),
+                    match a.checkpoint_write_mb_per_s {
+                        None => "at the server's default write rate".to_owned(),
+                        Some(r) if r > 0.0 => format!("written behind at most at {r} MB/s"),
+                        Some(_) => "with no write rate limit".to_owned(),
+                    }
                 )
             } else {
                 "no checkpoints".into()
@@ -1388,6 +1400,7 @@ impl Report<'_> {
                 "min_size_to_sample": a.min_size_to_sample, "learner": a.learner,
                 "checkpoint_every_s": a.checkpoint_every_s,
                 "checkpoint_writer_nice": a.checkpoint_writer_nice,
+                "checkpoint_write_mb_per_s": a.checkpoint_write_mb_per_s,
                 "algo": self.cfg.algo.name(), "threads": a.threads,
                 "bytes_per_transition": self.measured.info.bytes_per_transition,
                 "wire_bytes_per_batch": self.measured.wire_bytes_per_batch,

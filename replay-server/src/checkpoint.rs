@@ -6,8 +6,10 @@
 //! buffer: on a blocking thread, the rows inserted since the last checkpoint are copied into it a
 //! few MiB per hold of the buffer's lock (so an insert or sample waits milliseconds at most), and
 //! the copy, equal to the buffer at the moment the last hold ended, is written with the lock
-//! released. The price is memory: the copy is as large as the occupied buffer. `Checkpoint` calls
-//! are coalesced and spaced by `checkpoint.min_interval_s`.
+//! released, by a thread `checkpoint.writer_nice` steps nicer than the server, at most at
+//! `checkpoint.write_mb_per_s` (written behind: [`acrnav_replay::pace`]). The price is memory: the
+//! copy is as large as the occupied buffer. `Checkpoint` calls are coalesced and spaced by
+//! `checkpoint.min_interval_s`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -201,11 +203,13 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
         }
     }
     let copy = mirror.buffer();
-    write_niced(shared.config.checkpoint.writer_nice, || copy.save(&path)).map_err(|source| {
-        ServerError::Replay {
-            what: format!("saving {}", path.display()),
-            source,
-        }
+    let (nice, rate) = (
+        shared.config.checkpoint.writer_nice,
+        shared.config.checkpoint.write_bytes_per_s(),
+    );
+    write_niced(nice, || copy.save_paced(&path, rate)).map_err(|source| ServerError::Replay {
+        what: format!("saving {}", path.display()),
+        source,
     })?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     Ok(CheckpointRecord {

@@ -49,6 +49,10 @@ pub struct Cli {
     /// [config: checkpoint.writer_nice; default 10].
     #[arg(long, value_name = "N")]
     pub checkpoint_writer_nice: Option<i32>,
+    /// The checkpoint writer's limit in MB/s, written behind in 8 MiB chunks, 0 = no limit
+    /// [config: checkpoint.write_mb_per_s; default 0].
+    #[arg(long, value_name = "MB_PER_S")]
+    pub checkpoint_write_mb_per_s: Option<f64>,
     /// Checkpoint on shutdown (default: yes when a checkpoint directory is set)
     /// [config: checkpoint.on_exit].
     #[arg(long, value_name = "BOOL")]
@@ -101,6 +105,9 @@ impl Cli {
         }
         if let Some(v) = self.checkpoint_writer_nice {
             c.checkpoint.writer_nice = v;
+        }
+        if let Some(v) = self.checkpoint_write_mb_per_s {
+            c.checkpoint.write_mb_per_s = v;
         }
         if let Some(v) = self.checkpoint_on_exit {
             c.checkpoint.on_exit = Some(v);

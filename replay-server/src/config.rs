@@ -199,6 +199,13 @@ pub struct CheckpointConfig {
     /// server's priority (a lowered priority there would lengthen every lock hold). 0 = the
     /// server's own priority (the behaviour before the setting).
     pub writer_nice: i32,
+    /// The most MB (10^6 bytes) per second the writer puts to disk, written behind in 8 MiB
+    /// chunks (`acrnav_replay::pace`): each chunk's writeback starts as soon as it is written
+    /// and the one before it is waited for and dropped from the page cache, so the kernel's
+    /// writeback of a 730 MB checkpoint, which runs at normal priority whatever `writer_nice`
+    /// says, comes as a steady trickle instead of bursts. 0 = no limit and no write-behind (the
+    /// behaviour before the setting).
+    pub write_mb_per_s: f64,
 }
 
 impl Default for CheckpointConfig {
@@ -210,6 +217,7 @@ impl Default for CheckpointConfig {
             restore: true,
             min_interval_s: 2.0,
             writer_nice: 10,
+            write_mb_per_s: 0.0,
         }
     }
 }
@@ -218,6 +226,11 @@ impl CheckpointConfig {
     /// `<dir>/replay.bin`, when a directory is set.
     pub fn path(&self) -> Option<PathBuf> {
         self.dir.as_ref().map(|d| d.join(CHECKPOINT_FILE))
+    }
+
+    /// The writer's rate in bytes per second, `None` for no limit.
+    pub fn write_bytes_per_s(&self) -> Option<f64> {
+        (self.write_mb_per_s > 0.0).then_some(self.write_mb_per_s * 1e6)
     }
 
     /// Whether to checkpoint on shutdown.
@@ -462,6 +475,12 @@ impl ServerConfig {
             return Err(invalid(
                 "checkpoint.writer_nice",
                 "must be a nice value from 0 (the server's priority) to 19",
+            ));
+        }
+        if !(c.write_mb_per_s.is_finite() && c.write_mb_per_s >= 0.0) {
+            return Err(invalid(
+                "checkpoint.write_mb_per_s",
+                "must be a rate in MB/s, 0 (no limit) or more",
             ));
         }
         if c.dir.is_none() {

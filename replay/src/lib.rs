@@ -18,6 +18,8 @@
 //! - [`mirror`]: [`Mirror`], a shadow copy brought up to date a bounded number of rows at a
 //!   time, so a checkpoint never holds a live buffer's lock for the whole copy or the write.
 //! - [`persist`]: `save` / `load` and the file format (version [`persist::FORMAT_VERSION`]).
+//! - [`pace`]: [`pace::PacedFile`], a checkpoint written behind at a bounded rate
+//!   (`save_paced`), so its writeback does not come in bursts.
 //! - [`error`]: [`ReplayError`], one enum for every failure.
 //! - [`fsio`]: durable writes (fsync, unique temporary names) and checkpoint sets, for every
 //!   crate that keeps files.
@@ -54,6 +56,7 @@ pub mod buffer;
 pub mod error;
 pub mod fsio;
 pub mod mirror;
+pub mod pace;
 pub mod persist;
 
 pub use batch::Batch;

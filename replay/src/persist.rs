@@ -34,6 +34,7 @@ use std::path::Path;
 
 use crate::buffer::{ReplayBuffer, slot_bytes};
 use crate::error::ReplayError;
+use crate::pace::PacedFile;
 
 /// The first 8 bytes of every replay file.
 pub const MAGIC: [u8; 8] = *b"ACRNRPLY";
@@ -205,6 +206,12 @@ impl ReplayBuffer {
     /// The format is described in the [module docs](crate::persist); only the `len` occupied
     /// slots are written, so a checkpoint of a buffer that is not full is smaller.
     pub fn save(&self, path: &Path) -> Result<(), ReplayError> {
+        self.save_paced(path, None)
+    }
+
+    /// [`save`](Self::save), written behind at most at `bytes_per_s` ([`PacedFile`]; `None`: as
+    /// fast as the page cache takes it, as `save`).
+    pub fn save_paced(&self, path: &Path, bytes_per_s: Option<f64>) -> Result<(), ReplayError> {
         if path.file_name().is_none() {
             return Err(ReplayError::Io {
                 path: path.to_path_buf(),
@@ -218,7 +225,7 @@ impl ReplayBuffer {
         // leftovers are cleared by `fsio::remove_stale_temps` at the next start.
         let tmp = crate::fsio::temp_name(path);
         let result = self
-            .write_to(&tmp)
+            .write_to(&tmp, bytes_per_s)
             .and_then(|()| Ok(crate::fsio::rename_durable(&tmp, path)?));
         if result.is_err() {
             let _ = fs::remove_file(&tmp);
@@ -226,7 +233,7 @@ impl ReplayBuffer {
         result
     }
 
-    fn write_to(&self, tmp: &Path) -> Result<(), ReplayError> {
+    fn write_to(&self, tmp: &Path, bytes_per_s: Option<f64>) -> Result<(), ReplayError> {
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
@@ -240,8 +247,8 @@ impl ReplayBuffer {
             cursor: self.cursor as u64,
             total_inserted: self.total_inserted,
         };
-        let mut w = BufWriter::with_capacity(IO_BUFFER, file);
-        let write = |w: &mut BufWriter<File>| -> std::io::Result<()> {
+        let mut w = BufWriter::with_capacity(IO_BUFFER, PacedFile::new(file, bytes_per_s));
+        let write = |w: &mut BufWriter<PacedFile>| -> std::io::Result<()> {
             w.write_all(&header.encode())?;
             let (n, od, ad) = (self.len, self.obs_dim, self.act_dim);
             let mut cw = CrcWriter {
@@ -261,7 +268,7 @@ impl ReplayBuffer {
         };
         write(&mut w).map_err(io_err(tmp))?;
         let file = w.into_inner().map_err(|e| io_err(tmp)(e.into_error()))?;
-        file.sync_all().map_err(io_err(tmp))
+        file.into_file().sync_all().map_err(io_err(tmp))
     }
 
     /// Restores a buffer saved by [`save`](Self::save): same capacity, dimensions, contents,

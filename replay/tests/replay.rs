@@ -526,6 +526,25 @@ fn save_load_round_trip_is_exact() {
     assert!(names.iter().all(|n| n.ends_with(".rpl")), "{names:?}");
 }
 
+/// A paced save (written behind in chunks, at a rate) writes the same file as a plain one; the
+/// buffer spans more than one write-behind chunk.
+#[test]
+fn a_paced_save_writes_the_same_file_as_a_plain_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let rows = 40_000u64;
+    let mut buf = ReplayBuffer::new(rows as usize, 44, 2).unwrap();
+    buf.push_batch(make(0..rows, 44, 2).view()).unwrap();
+    assert!((buf.len() * buf.bytes_per_transition()) as u64 > acrnav_replay::pace::CHUNK);
+    let (plain, paced) = (file_in(&dir, "plain.rpl"), file_in(&dir, "paced.rpl"));
+    buf.save(&plain).unwrap();
+    buf.save_paced(&paced, Some(2e9)).unwrap();
+    assert_eq!(
+        std::fs::read(&plain).unwrap(),
+        std::fs::read(&paced).unwrap()
+    );
+    assert_same(&buf, &ReplayBuffer::load(&paced).unwrap());
+}
+
 #[test]
 fn save_into_a_missing_directory_fails_cleanly() {
     let dir = tempfile::tempdir().unwrap();

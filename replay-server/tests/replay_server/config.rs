@@ -48,7 +48,7 @@ fn unknown_keys_and_wrong_types_are_errors() {
 #[test]
 fn validation_names_the_key() {
     type Spoil = fn(&mut ServerConfig);
-    let cases: [(&str, Spoil); 15] = [
+    let cases: [(&str, Spoil); 17] = [
         ("obs_dim", |c| c.obs_dim = 0),
         ("capacity", |c| c.capacity = 0),
         ("default_prefetch", |c| c.default_prefetch = 100),
@@ -74,6 +74,12 @@ fn validation_names_the_key() {
         ("checkpoint.on_exit", |c| c.checkpoint.on_exit = Some(true)),
         ("checkpoint.writer_nice", |c| c.checkpoint.writer_nice = 20),
         ("checkpoint.writer_nice", |c| c.checkpoint.writer_nice = -1),
+        ("checkpoint.write_mb_per_s", |c| {
+            c.checkpoint.write_mb_per_s = -1.0
+        }),
+        ("checkpoint.write_mb_per_s", |c| {
+            c.checkpoint.write_mb_per_s = f64::INFINITY
+        }),
     ];
     for (field, spoil) in cases {
         let mut c = ServerConfig::default();
