@@ -6,6 +6,7 @@
 #
 #   ./scripts/bench-checkpoint-writer.sh writer-nice "0 10" 2         (checkpoint.writer_nice)
 #   ./scripts/bench-checkpoint-writer.sh write-mb-per-s "0 100" 2     (checkpoint.write_mb_per_s)
+#   ./scripts/bench-checkpoint-writer.sh copy-yields "false true" 2   (checkpoint.copy_yields)
 #
 # SETTING is the `acrnav-bench load` flag without `--checkpoint-`. Each run's report and JSON go
 # to results/load-bench-SETTING/ (`nice10-r1.md`, `rate100-r1.md`, ...), the comparison to results/load-bench-SETTING.md. Build first:
@@ -17,7 +18,8 @@ setting="$1" values="$2" rounds="${3:-2}"
 case "$setting" in
   writer-nice) what="writer nice" tag=nice ;;
   write-mb-per-s) what="write limit (MB/s, 0 = none)" tag=rate ;;
-  *) echo "bench-checkpoint-writer.sh: SETTING must be writer-nice or write-mb-per-s, got '$setting'" >&2; exit 2 ;;
+  copy-yields) what="copy yields the lock" tag=yields ;;
+  *) echo "bench-checkpoint-writer.sh: SETTING must be writer-nice, write-mb-per-s or copy-yields, got '$setting'" >&2; exit 2 ;;
 esac
 out="results/load-bench-$setting"
 mkdir -p "$out"

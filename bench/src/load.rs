@@ -100,6 +100,10 @@ pub struct LoadBenchArgs {
     /// behind; 0 = no limit; unset = the server's default).
     #[arg(long)]
     pub checkpoint_write_mb_per_s: Option<f64>,
+    /// The replay-server's `--checkpoint-copy-yields` (whether its checkpoint's copy lets
+    /// waiting requests take the buffer's lock between two holds; unset = the server's default).
+    #[arg(long)]
+    pub checkpoint_copy_yields: Option<bool>,
 }
 
 /// A `kB` field of `/proc/<pid>/status` (`VmRSS`, `VmHWM`), in KiB.
@@ -408,6 +412,9 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
         }
         if let Some(r) = args.checkpoint_write_mb_per_s {
             replay_args.extend(["--checkpoint-write-mb-per-s".into(), r.to_string()]);
+        }
+        if let Some(y) = args.checkpoint_copy_yields {
+            replay_args.extend(["--checkpoint-copy-yields".into(), y.to_string()]);
         }
         procs.push(spawn(
             &replay_bin,
@@ -997,7 +1004,7 @@ impl Report<'_> {
             a.min_size_to_sample,
             if a.checkpoint_every_s > 0.0 {
                 format!(
-                    "a checkpoint every {} s, its writer thread {}, {}",
+                    "a checkpoint every {} s, its writer thread {}, {}, {}",
                     a.checkpoint_every_s,
                     a.checkpoint_writer_nice.map_or_else(
                         || "at the server's default nice increment".to_owned(),
@@ -1007,6 +1014,12 @@ impl Report<'_> {
                         None => "at the server's default write rate".to_owned(),
                         Some(r) if r > 0.0 => format!("written behind at most at {r} MB/s"),
                         Some(_) => "with no write rate limit".to_owned(),
+                    },
+                    match a.checkpoint_copy_yields {
+                        None => "its copy yielding the lock as the server's default says",
+                        Some(true) =>
+                            "its copy letting waiting requests have the lock between holds",
+                        Some(false) => "its copy locking again at once after each hold",
                     }
                 )
             } else {
@@ -1401,6 +1414,7 @@ impl Report<'_> {
                 "checkpoint_every_s": a.checkpoint_every_s,
                 "checkpoint_writer_nice": a.checkpoint_writer_nice,
                 "checkpoint_write_mb_per_s": a.checkpoint_write_mb_per_s,
+                "checkpoint_copy_yields": a.checkpoint_copy_yields,
                 "algo": self.cfg.algo.name(), "threads": a.threads,
                 "bytes_per_transition": self.measured.info.bytes_per_transition,
                 "wire_bytes_per_batch": self.measured.wire_bytes_per_batch,

@@ -181,7 +181,8 @@ impl Shared {
 }
 
 /// Brings `mirror` up to date with the buffer, [`COPY_BYTES_PER_HOLD`] at a time under the
-/// buffer's lock, then writes the mirror with the lock released.
+/// buffer's lock (between two holds letting the requests that wait for it go first, with
+/// `checkpoint.copy_yields`), then writes the mirror with the lock released.
 fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRecord, ServerError> {
     std::fs::create_dir_all(dir).map_err(|source| ServerError::Io {
         what: format!("creating checkpoint directory {}", dir.display()),
@@ -190,13 +191,16 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
     let path = dir.join(crate::config::CHECKPOINT_FILE);
     let started = Instant::now();
     let rows = (COPY_BYTES_PER_HOLD / mirror.buffer().bytes_per_transition().max(1)).max(1);
-    let (mut longest, mut holds) = (Duration::ZERO, 0u64);
+    let (mut longest, mut holds, mut last) = (Duration::ZERO, 0u64, None);
+    let yields = shared.config.checkpoint.copy_yields;
     loop {
-        let core = shared.core();
+        let core = shared.core_for_copy(last.filter(|_| yields));
         let t = Instant::now();
         let done = mirror.catch_up(&core.buffer, rows);
         drop(core);
-        longest = longest.max(t.elapsed());
+        let held = t.elapsed();
+        longest = longest.max(held);
+        last = Some(held);
         holds += 1;
         if done {
             break;

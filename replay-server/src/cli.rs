@@ -53,6 +53,10 @@ pub struct Cli {
     /// [config: checkpoint.write_mb_per_s; default 0].
     #[arg(long, value_name = "MB_PER_S")]
     pub checkpoint_write_mb_per_s: Option<f64>,
+    /// Whether the checkpoint's copy lets waiting requests take the buffer's lock between two
+    /// of its holds [config: checkpoint.copy_yields; default true].
+    #[arg(long, value_name = "BOOL")]
+    pub checkpoint_copy_yields: Option<bool>,
     /// Checkpoint on shutdown (default: yes when a checkpoint directory is set)
     /// [config: checkpoint.on_exit].
     #[arg(long, value_name = "BOOL")]
@@ -108,6 +112,9 @@ impl Cli {
         }
         if let Some(v) = self.checkpoint_write_mb_per_s {
             c.checkpoint.write_mb_per_s = v;
+        }
+        if let Some(v) = self.checkpoint_copy_yields {
+            c.checkpoint.copy_yields = v;
         }
         if let Some(v) = self.checkpoint_on_exit {
             c.checkpoint.on_exit = Some(v);

@@ -199,6 +199,12 @@ pub struct CheckpointConfig {
     /// server's priority (a lowered priority there would lengthen every lock hold). 0 = the
     /// server's own priority (the behaviour before the setting).
     pub writer_nice: i32,
+    /// Between two holds of the buffer's lock, the checkpoint's copy lets every request that is
+    /// waiting for the lock take it first (waiting at most as long as its last hold), instead of
+    /// locking again at once, which with a `std` mutex usually wins the lock back before the
+    /// woken request runs, so that a request could wait out many holds in a row. false = lock
+    /// again at once (the behaviour before the setting).
+    pub copy_yields: bool,
     /// The most MB (10^6 bytes) per second the writer puts to disk, written behind in 8 MiB
     /// chunks (`acrnav_replay::pace`): each chunk's writeback starts as soon as it is written
     /// and the one before it is waited for and dropped from the page cache, so the kernel's
@@ -217,6 +223,7 @@ impl Default for CheckpointConfig {
             restore: true,
             min_interval_s: 2.0,
             writer_nice: 10,
+            copy_yields: true,
             write_mb_per_s: 0.0,
         }
     }

@@ -154,6 +154,9 @@ pub(crate) struct Shared {
     /// [`acrnav_replay::mirror`]), created by the first one.
     pub(crate) checkpoint_lock: tokio::sync::Mutex<Option<acrnav_replay::Mirror>>,
     rng_streams: AtomicU64,
+    /// Threads waiting for `core` (every caller of [`Shared::core`]); the checkpoint's copy lets
+    /// them have it between two of its holds ([`Shared::core_for_copy`]).
+    waiting_for_core: AtomicU64,
     waiting_samplers: AtomicU64,
     waiting_inserters: AtomicU64,
     pub(crate) local_addr: SocketAddr,
@@ -177,6 +180,7 @@ impl Shared {
             shutdown: CancellationToken::new(),
             checkpoint_lock: tokio::sync::Mutex::new(None),
             rng_streams: AtomicU64::new(0),
+            waiting_for_core: AtomicU64::new(0),
             waiting_samplers: AtomicU64::new(0),
             waiting_inserters: AtomicU64::new(0),
             local_addr,
@@ -186,6 +190,25 @@ impl Shared {
     /// The buffer and limiter (a poisoned lock is taken over: every mutation is validated
     /// before it starts, so the state is consistent).
     pub(crate) fn core(&self) -> MutexGuard<'_, Core> {
+        let _waiting = Waiting::new(&self.waiting_for_core);
+        self.core.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The buffer and limiter for the checkpoint's copy, which takes them in many short holds.
+    /// A `std` mutex hands itself to whichever thread locks it first, and the thread that has
+    /// just unlocked it is usually that thread, so a request could wait out many holds in a
+    /// row. With `yield_to` (the last hold's length), every request that was already waiting
+    /// takes the lock first: the copier waits, yielding its core, until none is left or as long
+    /// as it last held the lock (a waiter that cannot run does not stall the copy for longer),
+    /// so the copy holds the lock half the time at most. `None`: lock at once (the behaviour
+    /// before `checkpoint.copy_yields`).
+    pub(crate) fn core_for_copy(&self, yield_to: Option<Duration>) -> MutexGuard<'_, Core> {
+        if let Some(longest) = yield_to {
+            let until = Instant::now() + longest;
+            while self.waiting_for_core.load(Ordering::Relaxed) > 0 && Instant::now() < until {
+                std::thread::yield_now();
+            }
+        }
         self.core.lock().unwrap_or_else(|e| e.into_inner())
     }
 
@@ -739,4 +762,34 @@ fn push_recent(recent: &mut VecDeque<bool>, success: bool) {
         recent.pop_front();
     }
     recent.push_back(success);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The copy's pattern: unlock, then lock again at once. With `yield_to`, a request that
+    /// was waiting meanwhile gets the lock first, whatever the scheduling; locking again at
+    /// once (`None`) nearly always wins it back before the woken request runs.
+    #[test]
+    fn the_copy_lets_a_waiting_request_have_the_lock_before_its_next_hold() {
+        let config = ServerConfig::default();
+        let buffer = ReplayBuffer::new(8, config.obs_dim, config.act_dim).expect("buffer");
+        let shared = Shared::new(config, buffer, "127.0.0.1:0".parse().expect("addr"));
+        let order = Mutex::new(Vec::new());
+        let first_hold = shared.core_for_copy(None);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                let _core = shared.core();
+                order.lock().expect("order").push("request");
+            });
+            while shared.waiting_for_core.load(Ordering::Relaxed) == 0 {
+                std::thread::yield_now();
+            }
+            drop(first_hold);
+            let _next_hold = shared.core_for_copy(Some(Duration::from_secs(60)));
+            order.lock().expect("order").push("copy");
+        });
+        assert_eq!(*order.lock().expect("order"), ["request", "copy"]);
+    }
 }
