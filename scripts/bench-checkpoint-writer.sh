@@ -9,7 +9,9 @@
 #   ./scripts/bench-checkpoint-writer.sh copy-yields "false true" 2   (checkpoint.copy_yields)
 #
 # SETTING is the `acrnav-bench load` flag without `--checkpoint-`. Each run's report and JSON go
-# to results/load-bench-SETTING/ (`nice10-r1.md`, `rate100-r1.md`, ...), the comparison to results/load-bench-SETTING.md. Build first:
+# to results/load-bench-SETTING/ (`nice10-r1.md`, `rate100-r1.md`, ...), the comparison to
+# results/load-bench-SETTING.md. A run whose JSON is there already is kept, so a benchmark cut off
+# part way goes on where it stopped (delete a run's files to measure it again). Build first:
 # `cargo build --release --workspace --locked`.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -25,6 +27,10 @@ out="results/load-bench-$setting"
 mkdir -p "$out"
 for ((r = 1; r <= rounds; r++)); do
   for v in $values; do
+    if [ -f "$out/$tag$v-r$r.json" ]; then
+      echo "kept $out/$tag$v-r$r.json (measured before)" >&2
+      continue
+    fi
     ./target/release/acrnav-bench load --seconds 120 --checkpoint-every-s 15 \
       "--checkpoint-$setting" "$v" --out "$out/$tag$v-r$r.md" --json "$out/$tag$v-r$r.json"
   done
@@ -45,6 +51,8 @@ for r in range(1, rounds + 1):
         hold = max(k["lock_hold_s"] for k in cks) * 1000 if cks else float("nan")
         dur = sum(k["to_s"] - k["from_s"] for k in cks) / len(cks) if cks else float("nan")
         print(f"| {r} | {v} | {ms(c['during_us'])} | {ms(c['outside_us'])} | {hold:.1f} ms | {dur:.2f} | {s['insert_per_s_mean_after_warmup'] / 1e6:.2f} M | {c['learner_wait_during']:.3f} / {c['learner_wait_outside']:.3f} |")
+cpus = sorted({json.load(open(f"{out}/{tag}{v}-r{r}.json"))["cpu_model"] for r in range(1, rounds + 1) for v in values})
+print(f"\nMachine: {' and '.join(cpus)}" + (" (the runs come from different machines, so they do not compare: delete them and measure again)" if len(cpus) > 1 else "") + ".")
 print(f"\nMade by: `./scripts/bench-checkpoint-writer.sh {setting} \"{' '.join(values)}\" {rounds}` (per-run reports in `{out}/`).")
 PY
 cat "results/load-bench-$setting.md"
