@@ -131,8 +131,8 @@ def path_table(runs, reference, order):
 
 
 def budget_table(runs, order, suffix, title, reference_text):
-    """Every algorithm whose label ends in `suffix` against ACR-TD3 at that budget, once the
-    reference and at least one other algorithm have runs there."""
+    """Every algorithm whose label ends in `suffix` against ACR-TD3 at that budget, success and
+    path efficiency, once the reference and at least one other algorithm have runs there."""
     labels = [l for l in order if l.endswith(suffix)]
     reference = RECIPE + suffix
     if reference not in labels or len(labels) < 2:
@@ -142,7 +142,10 @@ def budget_table(runs, order, suffix, title, reference_text):
         f"The same figures, the reference being {reference_text}; a label with fewer than 3 "
         "seeds is still in progress.\n"
     )
-    table(runs, reference, [reference] + [l for l in labels if l != reference])
+    rows = [reference] + [l for l in labels if l != reference]
+    table(runs, reference, rows)
+    print()
+    path_table(runs, reference, rows)
 
 
 def ablation_table(runs, reference, labels, heading, text, paths=False):
@@ -213,6 +216,7 @@ def main():
         runs, doubled_ref, AGAINST_DOUBLED, "Update ablations at 2.4M steps",
         "`2400k-updates-0.125`: the same 2.4M steps at half the updates (round 18: equivalent "
         "if the paired CI contains zero and its lower end lies above -1.5 points).",
+        paths=True,
     )
     ablation_table(
         runs, ROUND_18, AGAINST_ROUND_18, "Target ablations at 2.4M steps and 0.125 updates per step",
