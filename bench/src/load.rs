@@ -104,6 +104,10 @@ pub struct LoadBenchArgs {
     /// waiting requests take the buffer's lock between two holds; unset = the server's default).
     #[arg(long)]
     pub checkpoint_copy_yields: Option<bool>,
+    /// The replay-server's `--checkpoint-copy-kib-per-hold` (KiB its checkpoint's copy takes
+    /// per hold of the buffer's lock; unset = the server's default).
+    #[arg(long)]
+    pub checkpoint_copy_kib_per_hold: Option<usize>,
 }
 
 /// A `kB` field of `/proc/<pid>/status` (`VmRSS`, `VmHWM`), in KiB.
@@ -303,6 +307,9 @@ struct Sample {
     checkpoint_unix_s: Option<f64>,
     checkpoint_seconds: Option<f64>,
     checkpoint_lock_hold_s: Option<f64>,
+    /// Its holds of the buffer lock, and how many of them the copier was descheduled in.
+    checkpoint_lock_holds: Option<f64>,
+    checkpoint_preempted_holds: Option<f64>,
     checkpoints_total: Option<f64>,
 }
 
@@ -415,6 +422,9 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
         }
         if let Some(y) = args.checkpoint_copy_yields {
             replay_args.extend(["--checkpoint-copy-yields".into(), y.to_string()]);
+        }
+        if let Some(k) = args.checkpoint_copy_kib_per_hold {
+            replay_args.extend(["--checkpoint-copy-kib-per-hold".into(), k.to_string()]);
         }
         procs.push(spawn(
             &replay_bin,
@@ -666,6 +676,8 @@ async fn measure(
             checkpoint_unix_s: stat(rs.as_ref(), "last_checkpoint_unix_s"),
             checkpoint_seconds: stat(rs.as_ref(), "last_checkpoint_seconds"),
             checkpoint_lock_hold_s: stat(rs.as_ref(), "last_checkpoint_longest_lock_hold_s"),
+            checkpoint_lock_holds: stat(rs.as_ref(), "last_checkpoint_lock_holds"),
+            checkpoint_preempted_holds: stat(rs.as_ref(), "last_checkpoint_preempted_holds"),
             checkpoints_total: stat(rs.as_ref(), "checkpoints_total"),
         };
         if t - last_progress >= 5.0 {
@@ -756,6 +768,10 @@ struct CheckpointWindow {
     to_s: f64,
     /// Its longest hold of the buffer lock (s).
     lock_hold_s: f64,
+    /// Its holds of the buffer lock, and those the copier was descheduled in (NaN: not
+    /// reported, a server from before the gauges).
+    lock_holds: f64,
+    preempted_holds: f64,
 }
 
 /// What the load measured during checkpoints and outside them.
@@ -904,6 +920,8 @@ impl Report<'_> {
                 from_s: to_s - secs,
                 to_s,
                 lock_hold_s: x.checkpoint_lock_hold_s.unwrap_or(f64::NAN),
+                lock_holds: x.checkpoint_lock_holds.unwrap_or(f64::NAN),
+                preempted_holds: x.checkpoint_preempted_holds.unwrap_or(f64::NAN),
             });
         }
         if checkpoints.is_empty() {
@@ -1004,7 +1022,7 @@ impl Report<'_> {
             a.min_size_to_sample,
             if a.checkpoint_every_s > 0.0 {
                 format!(
-                    "a checkpoint every {} s, its writer thread {}, {}, {}",
+                    "a checkpoint every {} s, its writer thread {}, {}, {}, {}",
                     a.checkpoint_every_s,
                     a.checkpoint_writer_nice.map_or_else(
                         || "at the server's default nice increment".to_owned(),
@@ -1020,7 +1038,11 @@ impl Report<'_> {
                         Some(true) =>
                             "its copy letting waiting requests have the lock between holds",
                         Some(false) => "its copy locking again at once after each hold",
-                    }
+                    },
+                    a.checkpoint_copy_kib_per_hold.map_or_else(
+                        || "the server's default KiB per hold".to_owned(),
+                        |k| format!("{k} KiB per hold"),
+                    )
                 )
             } else {
                 "no checkpoints".into()
@@ -1255,8 +1277,12 @@ impl Report<'_> {
             writeln!(md, "\n## During checkpoints\n")?;
             writeln!(
                 md,
-                "The replay-server checkpointed every {} s into the work folder (`--checkpoint-every-s`): each copies the rows inserted since the last one into its shadow copy, 4 MiB per hold of the buffer lock, then writes the copy to disk with the lock released. A batch counts as during a checkpoint when its time in flight overlaps one (start = end minus the server's reported duration).\n",
-                a.checkpoint_every_s
+                "The replay-server checkpointed every {} s into the work folder (`--checkpoint-every-s`): each copies the rows inserted since the last one into its shadow copy, {} per hold of the buffer lock, then writes the copy to disk with the lock released. A batch counts as during a checkpoint when its time in flight overlaps one (start = end minus the server's reported duration). The table of checkpoints counts the holds in which the copying thread was descheduled (its involuntary context switches rose during the hold): such a hold lasts as long as the CPU takes to come back to it, not as long as its copy.\n",
+                a.checkpoint_every_s,
+                a.checkpoint_copy_kib_per_hold.map_or_else(
+                    || "the server's default `checkpoint.copy_kib_per_hold`".to_owned(),
+                    |k| format!("{k} KiB"),
+                )
             )?;
             writeln!(md, "| metric | during checkpoints | outside |")?;
             writeln!(md, "|---|---|---|")?;
@@ -1283,18 +1309,20 @@ impl Report<'_> {
             )?;
             writeln!(
                 md,
-                "\n| checkpoint | from (s) | to (s) | duration (s) | longest lock hold (ms) |"
+                "\n| checkpoint | from (s) | to (s) | duration (s) | longest lock hold (ms) | lock holds | holds the copier was descheduled in |"
             )?;
-            writeln!(md, "|---|---|---|---|---|")?;
+            writeln!(md, "|---|---|---|---|---|---|---|")?;
             for (i, k) in c.checkpoints.iter().enumerate() {
                 writeln!(
                     md,
-                    "| {} | {:.1} | {:.1} | {:.2} | **{:.2}** |",
+                    "| {} | {:.1} | {:.1} | {:.2} | **{:.2}** | {:.0} | {:.0} |",
                     i + 1,
                     k.from_s,
                     k.to_s,
                     k.to_s - k.from_s,
-                    k.lock_hold_s * 1e3
+                    k.lock_hold_s * 1e3,
+                    k.lock_holds,
+                    k.preempted_holds
                 )?;
             }
         }
@@ -1415,6 +1443,7 @@ impl Report<'_> {
                 "checkpoint_writer_nice": a.checkpoint_writer_nice,
                 "checkpoint_write_mb_per_s": a.checkpoint_write_mb_per_s,
                 "checkpoint_copy_yields": a.checkpoint_copy_yields,
+                "checkpoint_copy_kib_per_hold": a.checkpoint_copy_kib_per_hold,
                 "algo": self.cfg.algo.name(), "threads": a.threads,
                 "bytes_per_transition": self.measured.info.bytes_per_transition,
                 "wire_bytes_per_batch": self.measured.wire_bytes_per_batch,

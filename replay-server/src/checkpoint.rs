@@ -3,8 +3,9 @@
 //! A checkpoint is [`ReplayBuffer::save`] to `<dir>/replay.bin` (durable: a uniquely named
 //! temporary file, fsynced, renamed over the old one, the folder fsynced; CRC-checked on load;
 //! what a crash left behind is removed at start) of a shadow copy ([`Mirror`]) kept beside the
-//! buffer: on a blocking thread, the rows inserted since the last checkpoint are copied into it a
-//! few MiB per hold of the buffer's lock (so an insert or sample waits milliseconds at most), and
+//! buffer: on a blocking thread, the rows inserted since the last checkpoint are copied into it
+//! `checkpoint.copy_kib_per_hold` per hold of the buffer's lock (4 MiB: so an insert or sample
+//! waits milliseconds at most), and
 //! the copy, equal to the buffer at the moment the last hold ended, is written with the lock
 //! released, by a thread `checkpoint.writer_nice` steps nicer than the server, at most at
 //! `checkpoint.write_mb_per_s` (written behind: [`acrnav_replay::pace`]). The price is memory: the
@@ -81,10 +82,6 @@ pub(crate) async fn initial_buffer(config: &ServerConfig) -> Result<ReplayBuffer
     );
     Ok(buffer)
 }
-
-/// Bytes copied per hold of the buffer lock: a few milliseconds of memcpy, so an insert or a
-/// sample waits at most about that long for a checkpoint.
-const COPY_BYTES_PER_HOLD: usize = 4 << 20;
 
 impl Shared {
     /// The `Checkpoint` call: coalesced and spaced (see `checkpoint.min_interval_s`). Answered
@@ -180,7 +177,7 @@ impl Shared {
     }
 }
 
-/// Brings `mirror` up to date with the buffer, [`COPY_BYTES_PER_HOLD`] at a time under the
+/// Brings `mirror` up to date with the buffer, `checkpoint.copy_kib_per_hold` at a time under the
 /// buffer's lock (between two holds letting the requests that wait for it go first, with
 /// `checkpoint.copy_yields`), then writes the mirror with the lock released.
 fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRecord, ServerError> {
@@ -190,15 +187,18 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
     })?;
     let path = dir.join(crate::config::CHECKPOINT_FILE);
     let started = Instant::now();
-    let rows = (COPY_BYTES_PER_HOLD / mirror.buffer().bytes_per_transition().max(1)).max(1);
-    let (mut longest, mut holds, mut last) = (Duration::ZERO, 0u64, None);
+    let per_hold = shared.config.checkpoint.copy_bytes_per_hold();
+    let rows = (per_hold / mirror.buffer().bytes_per_transition().max(1)).max(1);
+    let (mut longest, mut holds, mut preempted, mut last) = (Duration::ZERO, 0u64, 0u64, None);
     let yields = shared.config.checkpoint.copy_yields;
     loop {
         let core = shared.core_for_copy(last.filter(|_| yields));
         let t = Instant::now();
+        let switches = involuntary_switches();
         let done = mirror.catch_up(&core.buffer, rows);
         drop(core);
         let held = t.elapsed();
+        preempted += u64::from(involuntary_switches() > switches);
         longest = longest.max(held);
         last = Some(held);
         holds += 1;
@@ -224,10 +224,24 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
         seconds: started.elapsed().as_secs_f64(),
         longest_lock_hold_s: longest.as_secs_f64(),
         lock_holds: holds,
+        preempted_holds: preempted,
         started,
         finished: Instant::now(),
         at: SystemTime::now(),
     })
+}
+
+/// The calling thread's involuntary context switches so far (`getrusage(RUSAGE_THREAD)`): the
+/// times the scheduler took its CPU away. 0 where it cannot be read.
+fn involuntary_switches() -> i64 {
+    // SAFETY: getrusage writes only into the zeroed struct it is given.
+    unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        if libc::getrusage(libc::RUSAGE_THREAD, &mut usage) != 0 {
+            return 0;
+        }
+        usage.ru_nivcsw
+    }
 }
 
 /// Runs `write` on a thread of its own, `nice` steps nicer than the server

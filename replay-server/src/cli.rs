@@ -57,6 +57,10 @@ pub struct Cli {
     /// of its holds [config: checkpoint.copy_yields; default true].
     #[arg(long, value_name = "BOOL")]
     pub checkpoint_copy_yields: Option<bool>,
+    /// KiB of the buffer the checkpoint's copy takes per hold of the buffer's lock
+    /// [config: checkpoint.copy_kib_per_hold; default 4096].
+    #[arg(long, value_name = "KIB")]
+    pub checkpoint_copy_kib_per_hold: Option<usize>,
     /// Checkpoint on shutdown (default: yes when a checkpoint directory is set)
     /// [config: checkpoint.on_exit].
     #[arg(long, value_name = "BOOL")]
@@ -115,6 +119,9 @@ impl Cli {
         }
         if let Some(v) = self.checkpoint_copy_yields {
             c.checkpoint.copy_yields = v;
+        }
+        if let Some(v) = self.checkpoint_copy_kib_per_hold {
+            c.checkpoint.copy_kib_per_hold = v;
         }
         if let Some(v) = self.checkpoint_on_exit {
             c.checkpoint.on_exit = Some(v);

@@ -32,6 +32,9 @@ use serde::{Deserialize, Serialize};
 /// `Instant` arithmetic would overflow.
 pub const MAX_SECONDS: f64 = 1e9;
 
+/// The largest `checkpoint.copy_kib_per_hold` (1 GiB per hold; beyond it a hold is seconds).
+pub const MAX_COPY_KIB_PER_HOLD: usize = 1 << 20;
+
 /// The checkpoint file inside [`CheckpointConfig::dir`].
 pub const CHECKPOINT_FILE: &str = "replay.bin";
 
@@ -205,6 +208,12 @@ pub struct CheckpointConfig {
     /// woken request runs, so that a request could wait out many holds in a row. false = lock
     /// again at once (the behaviour before the setting).
     pub copy_yields: bool,
+    /// KiB of the buffer the checkpoint's copy takes per hold of the buffer's lock (rounded to
+    /// whole transitions, at least one): a request waits for at most one hold, so smaller holds
+    /// shorten the longest wait a checkpoint causes, at the price of more holds (each one a lock
+    /// and, with `copy_yields`, a yield). 1 to 1048576 (1 GiB); 4096 (4 MiB) is the value before
+    /// the setting.
+    pub copy_kib_per_hold: usize,
     /// The most MB (10^6 bytes) per second the writer puts to disk, written behind in 8 MiB
     /// chunks (`acrnav_replay::pace`): each chunk's writeback starts as soon as it is written
     /// and the one before it is waited for and dropped from the page cache, so the kernel's
@@ -224,6 +233,7 @@ impl Default for CheckpointConfig {
             min_interval_s: 2.0,
             writer_nice: 10,
             copy_yields: true,
+            copy_kib_per_hold: 4096,
             write_mb_per_s: 0.0,
         }
     }
@@ -238,6 +248,11 @@ impl CheckpointConfig {
     /// The writer's rate in bytes per second, `None` for no limit.
     pub fn write_bytes_per_s(&self) -> Option<f64> {
         (self.write_mb_per_s > 0.0).then_some(self.write_mb_per_s * 1e6)
+    }
+
+    /// Bytes the checkpoint's copy takes per hold of the buffer's lock.
+    pub fn copy_bytes_per_hold(&self) -> usize {
+        self.copy_kib_per_hold << 10
     }
 
     /// Whether to checkpoint on shutdown.
@@ -482,6 +497,12 @@ impl ServerConfig {
             return Err(invalid(
                 "checkpoint.writer_nice",
                 "must be a nice value from 0 (the server's priority) to 19",
+            ));
+        }
+        if !(1..=MAX_COPY_KIB_PER_HOLD).contains(&c.copy_kib_per_hold) {
+            return Err(invalid(
+                "checkpoint.copy_kib_per_hold",
+                format!("must be from 1 to {MAX_COPY_KIB_PER_HOLD} KiB (1 GiB)"),
             ));
         }
         if !(c.write_mb_per_s.is_finite() && c.write_mb_per_s >= 0.0) {

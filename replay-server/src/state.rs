@@ -89,6 +89,10 @@ pub(crate) struct CheckpointRecord {
     pub(crate) longest_lock_hold_s: f64,
     /// How many times the copy took the lock.
     pub(crate) lock_holds: u64,
+    /// How many of those holds the copying thread was descheduled in (its involuntary context
+    /// switches rose during the hold): the holds that last longer than their copy, since a
+    /// waiting request then waits for the CPU to come back to the copier, not for the memcpy.
+    pub(crate) preempted_holds: u64,
     /// When it started and finished (for coalescing and spacing `Checkpoint` calls).
     pub(crate) started: Instant,
     pub(crate) finished: Instant,
@@ -724,6 +728,11 @@ impl Shared {
             gauges.insert(
                 "last_checkpoint_longest_lock_hold_s".into(),
                 cp.longest_lock_hold_s,
+            );
+            gauges.insert("last_checkpoint_lock_holds".into(), cp.lock_holds as f64);
+            gauges.insert(
+                "last_checkpoint_preempted_holds".into(),
+                cp.preempted_holds as f64,
             );
             labels.insert("last_checkpoint_path".into(), cp.path.display().to_string());
         }

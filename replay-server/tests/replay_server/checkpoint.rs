@@ -90,6 +90,38 @@ async fn a_new_server_restores_the_same_contents() {
     server.stop().await.unwrap();
 }
 
+/// `checkpoint.copy_kib_per_hold` decides how much of the buffer one hold of its lock copies:
+/// at 1 KiB a checkpoint of 50 rows takes one hold per KiB's worth of rows, at the default one
+/// hold, and both files hold the same rows.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_copy_takes_as_many_holds_as_its_kib_per_hold_say() {
+    let rows = vec![batch(0, 50)];
+    let mut expected = ReplayBuffer::new(50, OD, AD).unwrap();
+    reference(&rows, &mut expected);
+    let per_kib = (1024 / expected.bytes_per_transition()).max(1);
+    for (kib, holds) in [(1, 50usize.div_ceil(per_kib)), (4096, 1)] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = with_dir(dir.path());
+        cfg.checkpoint.copy_kib_per_hold = kib;
+        let server = TestServer::start(cfg).await;
+        let mut replay = server.replay().await;
+        insert_ok(&mut replay, rows.clone()).await;
+        replay.checkpoint(v1::CheckpointRequest {}).await.unwrap();
+        let stats = server.stats().await;
+        assert_eq!(
+            gauge(&stats, "last_checkpoint_lock_holds"),
+            holds as f64,
+            "{kib} KiB per hold, {per_kib} rows per KiB"
+        );
+        assert_same(
+            &ReplayBuffer::load(&dir.path().join("replay.bin")).unwrap(),
+            &expected,
+        );
+        server.stop().await.unwrap();
+    }
+    assert!(per_kib < 50, "the test needs more than one hold at 1 KiB");
+}
+
 /// `Checkpoint` calls cannot keep the disk busy: a call with nothing new is answered with the
 /// last checkpoint, and a burst of calls is answered by one checkpoint, started no sooner than
 /// `checkpoint.min_interval_s` after the last, that holds every row inserted before the burst.

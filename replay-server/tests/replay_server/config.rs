@@ -48,7 +48,7 @@ fn unknown_keys_and_wrong_types_are_errors() {
 #[test]
 fn validation_names_the_key() {
     type Spoil = fn(&mut ServerConfig);
-    let cases: [(&str, Spoil); 17] = [
+    let cases: [(&str, Spoil); 19] = [
         ("obs_dim", |c| c.obs_dim = 0),
         ("capacity", |c| c.capacity = 0),
         ("default_prefetch", |c| c.default_prefetch = 100),
@@ -79,6 +79,12 @@ fn validation_names_the_key() {
         }),
         ("checkpoint.write_mb_per_s", |c| {
             c.checkpoint.write_mb_per_s = f64::INFINITY
+        }),
+        ("checkpoint.copy_kib_per_hold", |c| {
+            c.checkpoint.copy_kib_per_hold = 0
+        }),
+        ("checkpoint.copy_kib_per_hold", |c| {
+            c.checkpoint.copy_kib_per_hold = (1 << 20) + 1
         }),
     ];
     for (field, spoil) in cases {
