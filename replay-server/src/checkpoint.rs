@@ -196,9 +196,11 @@ fn save(shared: &Shared, mirror: &mut Mirror, dir: &Path) -> Result<CheckpointRe
         let t = Instant::now();
         let switches = involuntary_switches();
         let done = mirror.catch_up(&core.buffer, rows);
-        drop(core);
+        // Read before unlocking: waking a waiter may hand it the CPU at once, which is not a
+        // wait for the lock.
         let held = t.elapsed();
         preempted += u64::from(involuntary_switches() > switches);
+        drop(core);
         longest = longest.max(held);
         last = Some(held);
         holds += 1;
