@@ -41,9 +41,12 @@ DOUBLED_TITLE = "At twice the budget (2.4M steps)"
 AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k", "ACR-TD3 2400k-updates-0.125"]
 # Recipes judged against ACR-TD3 at twice the budget too (round 18: its data at half the updates).
 AGAINST_DOUBLED = ["ACR-TD3 2400k-updates-0.125"]
-# Recipes judged against round 18's runs, on path efficiency as well as success (round 19).
+# Recipes judged against round 18's runs, on path efficiency as well as success (rounds 19-20).
 ROUND_18 = "ACR-TD3 2400k-updates-0.125"
-AGAINST_ROUND_18 = ["ACR-TD3 2400k-updates-0.125-target-0.75"]
+AGAINST_ROUND_18 = [
+    "ACR-TD3 2400k-updates-0.125-target-0.75",
+    "ACR-TD3 2400k-updates-0.125-target-noise-0.1",
+]
 
 
 def load(path):
@@ -223,7 +226,8 @@ def main():
         "`2400k-updates-0.125-target-0.75`: round 18's runs with the target critics' "
         "0.75 min + 0.25 max in place of their minimum (round 19: adopted if the seven-world path "
         "efficiency's paired CI lies below zero and the success's paired CI has its lower end "
-        "above -1.5 points).",
+        "above -1.5 points). `2400k-updates-0.125-target-noise-0.1`: round 18's runs with "
+        "TD3's target smoothing at 0.1 instead of 0.2 (round 20, the same rule).",
         paths=True,
     )
     # ACR-TD3's own is the budget ablations' table above.

@@ -254,19 +254,49 @@ fn the_2400k_half_updates_ablation_is_the_2400k_one_at_half_its_update_ratio() {
     );
 }
 
-/// Round 19's less pessimistic target (`configs/ablations/nav-budget-2400k-utd0125-target075.toml`)
-/// is round 18's half-updates ablation with `agent.target_min_weight` 0.75, nothing else.
+/// One field of the training config: its name, how to read it, how to set it.
+type Field = (
+    &'static str,
+    fn(&TrainConfig) -> f64,
+    fn(&mut TrainConfig, f64),
+);
+
+/// Rounds 19 and 20 (`configs/ablations/nav-budget-2400k-utd0125-target075.toml`, `-tnoise01`)
+/// are round 18's half-updates ablation with one field changed each (`agent.target_min_weight`
+/// 1 -> 0.75, `agent.target_noise` 0.2 -> 0.1), nothing else: an edit to one file alone fails.
 #[test]
-fn the_target_blend_ablation_is_round_18s_with_a_blended_target() {
-    let (_, half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
-    let (_, mut blend) =
-        the_recipe_and("configs/ablations/nav-budget-2400k-utd0125-target075.toml");
-    assert_eq!(half.agent.target_min_weight, 1.0);
-    assert_eq!(blend.agent.target_min_weight, 0.75);
-    blend.agent.target_min_weight = half.agent.target_min_weight;
-    assert_eq!(
-        blend, half,
-        "nav-budget-2400k-utd0125-target075.toml differs from nav-budget-2400k-utd0125.toml \
-         beyond agent.target_min_weight"
-    );
+fn the_target_ablations_are_round_18s_with_one_field_changed() {
+    let cases: [(&str, Field, f64, f64); 2] = [
+        (
+            "nav-budget-2400k-utd0125-target075.toml",
+            (
+                "agent.target_min_weight",
+                |c| c.agent.target_min_weight,
+                |c, v| c.agent.target_min_weight = v,
+            ),
+            1.0,
+            0.75,
+        ),
+        (
+            "nav-budget-2400k-utd0125-tnoise01.toml",
+            (
+                "agent.target_noise",
+                |c| c.agent.target_noise,
+                |c, v| c.agent.target_noise = v,
+            ),
+            0.2,
+            0.1,
+        ),
+    ];
+    let (_, round_18) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
+    for (ablation, (field, get, put), base, value) in cases {
+        let (_, mut other) = the_recipe_and(&format!("configs/ablations/{ablation}"));
+        assert_eq!(get(&round_18), base, "{field} in round 18's config");
+        assert_eq!(get(&other), value, "{field} in {ablation}");
+        put(&mut other, base);
+        assert_eq!(
+            other, round_18,
+            "{ablation} differs from nav-budget-2400k-utd0125.toml beyond {field}"
+        );
+    }
 }
