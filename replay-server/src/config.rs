@@ -209,10 +209,10 @@ pub struct CheckpointConfig {
     /// again at once (the behaviour before the setting).
     pub copy_yields: bool,
     /// KiB of the buffer the checkpoint's copy takes per hold of the buffer's lock (rounded to
-    /// whole transitions, at least one): a request waits for at most one hold, so smaller holds
-    /// shorten the longest wait a checkpoint causes, at the price of more holds (each one a lock
-    /// and, with `copy_yields`, a yield). 1 to 1048576 (1 GiB); 4096 (4 MiB) is the value before
-    /// the setting.
+    /// whole transitions, at least one); smaller holds mean more of them (each one a lock and,
+    /// with `copy_yields`, a yield). Measured on a 2-core machine, 1024 against 4096 moved
+    /// neither the holds nor the latency maxima (`results/load-bench-copy-kib-per-hold.md`).
+    /// 1 to [`MAX_COPY_KIB_PER_HOLD`]; 4096 (4 MiB) is the value before the setting.
     pub copy_kib_per_hold: usize,
     /// The most MB (10^6 bytes) per second the writer puts to disk, written behind in 8 MiB
     /// chunks (`acrnav_replay::pace`): each chunk's writeback starts as soon as it is written
@@ -502,7 +502,7 @@ impl ServerConfig {
         if !(1..=MAX_COPY_KIB_PER_HOLD).contains(&c.copy_kib_per_hold) {
             return Err(invalid(
                 "checkpoint.copy_kib_per_hold",
-                format!("must be from 1 to {MAX_COPY_KIB_PER_HOLD} KiB (1 GiB)"),
+                format!("must be from 1 to {MAX_COPY_KIB_PER_HOLD} KiB"),
             ));
         }
         if !(c.write_mb_per_s.is_finite() && c.write_mb_per_s >= 0.0) {
