@@ -77,6 +77,13 @@ impl MoverImpacts {
     }
 }
 
+/// A mean over no episodes is NaN, which JSON cannot hold: serde_json writes it as `null`, and
+/// this reads that `null` back as NaN, so that the summary of a set without one successful episode
+/// (an untrained policy) survives its own `eval.json`.
+fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// Summary of one set of episodes.
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
 pub struct EvalSummary {
@@ -105,12 +112,15 @@ pub struct EvalSummary {
     /// Fraction flagged as spinning in place.
     pub spin_rate: f64,
     /// Mean path length of successful episodes, m (NaN if none).
+    #[serde(deserialize_with = "nan_from_null")]
     pub mean_success_path: f64,
     /// Mean path efficiency of successful episodes: path length / start-goal distance (NaN if none).
+    #[serde(deserialize_with = "nan_from_null")]
     pub mean_path_efficiency: f64,
     /// Mean start-goal distance of all episodes, m.
     pub mean_start_distance: f64,
     /// Mean time to goal of successful episodes, s (NaN if none).
+    #[serde(deserialize_with = "nan_from_null")]
     pub mean_time_to_goal: f64,
     /// Mean return.
     pub mean_return: f64,

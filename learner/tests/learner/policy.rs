@@ -284,3 +284,41 @@ fn the_evaluation_counts_the_steps_driven_in_reverse() {
         assert_eq!(reversed, if v_min < 0.0 { steps } else { 0 });
     }
 }
+
+/// A set in which no episode succeeds (a policy that only turns in place) has no mean path or
+/// time; its summary says NaN, JSON holds that as `null`, and the summary read back from its
+/// JSON says NaN again instead of refusing the file (as `acrnav report` did on such an eval.json).
+#[test]
+fn a_summary_without_successes_survives_its_json() {
+    let scenario = Arc::new(Scenario::builtin("train").expect("built-in scenario"));
+    let mut act = |obs: &[f32]| {
+        Ok((0..obs.len() / OBS_DIM)
+            .flat_map(|_| [-1.0f32, 1.0])
+            .collect())
+    };
+    let records = evaluate(
+        scenario,
+        Arc::new(EnvConfig::default()),
+        4,
+        7,
+        false,
+        &mut act,
+    )
+    .expect("evaluate");
+    let s = acrnav_learner::eval::EvalSummary::of(&records);
+    assert_eq!(s.success_rate, 0.0, "turning in place reached a goal");
+    let json = serde_json::to_string(&s).expect("serialise");
+    assert!(json.contains("\"mean_path_efficiency\":null"), "{json}");
+    let back: acrnav_learner::eval::EvalSummary = serde_json::from_str(&json).expect("read back");
+    for (name, x) in [
+        ("mean_success_path", back.mean_success_path),
+        ("mean_path_efficiency", back.mean_path_efficiency),
+        ("mean_time_to_goal", back.mean_time_to_goal),
+    ] {
+        assert!(x.is_nan(), "{name}: {x}");
+    }
+    assert_eq!(
+        (back.episodes, back.timeout_rate),
+        (s.episodes, s.timeout_rate)
+    );
+}
