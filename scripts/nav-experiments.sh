@@ -12,6 +12,9 @@
 #   ./scripts/nav-experiments.sh reeval                        # re-evaluate every archived run
 #   ./scripts/nav-experiments.sh crosseval                     # val-cross for every archived run
 #   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
+#   ./scripts/nav-experiments.sh sixty NAME CONFIG LABEL [SEED] # the 60-minute target: `acrnav run`
+#                                   (what ./scripts/main.sh runs) for 60 minutes of wall clock on
+#                                   the idle machine -> results/runs/sixty/NAME, then tables
 # (`all` is ~35 min per pair of runs on the 2-core machine; a finished run, one with run.json, is
 # not redone.)
 #
@@ -261,6 +264,36 @@ PY
     printf '{"name":"%s","config":"%s","algo":"%s","seed":%s,"commit":"%s"}\n' \
       "$name" "$config" "$algo" "$seed" "$(cat "$dir/commit-at-launch" 2>/dev/null || git rev-parse HEAD)" > "$dir/run.json"
     ;;
+  sixty)
+    # Issue 9's target "the default ./scripts/main.sh run reaches >= 95 % on Env3 within 60
+    # minutes": `acrnav run` as ./scripts/main.sh calls it (replay-server, learner and 2
+    # actor-workers over shared memory, one libtorch thread each) with CONFIG, stopped by its
+    # clock after ACRNAV_MINUTES (default 60) minutes, then the fixed sets as for every run and the
+    # archive under results/runs/sixty/NAME. The machine must be otherwise idle: the figure is
+    # wall-clock. A timed run is not resumed (its clock would start again), so an existing
+    # runs/sixty-NAME is refused. ACRNAV_BIN's directory must hold the sibling binaries
+    # (replay-server, learner, actor-worker) that `acrnav run` starts.
+    [ $# -ge 4 ] || { echo "usage: $0 sixty NAME CONFIG LABEL [SEED]" >&2; exit 2; }
+    name="$2" config="$3" label="$4" seed="${5:-0}" minutes="${ACRNAV_MINUTES:-60}"
+    dir="runs/sixty-$name"
+    if [ -e "$dir" ]; then
+      echo "$dir exists: a timed run is not resumed (its clock would start again); move it away first" >&2
+      exit 2
+    fi
+    mkdir -p "$dir"
+    echo "${ACRNAV_COMMIT:-$(git rev-parse HEAD)}" > "$dir/commit-at-launch"
+    # Its own evaluation is skipped (--eval-episodes 0): `evaluate` runs the fixed sets, and
+    # keeps the test worlds out of this log.
+    "$bin" run --config "$config" --seed "$seed" --minutes "$minutes" --eval-episodes 0 --out "$dir"
+    # The machine's cores (nproc --all), not this process's affinity.
+    printf '{"name":"sixty/%s","config":"%s","algo":"%s","seed":%s,"minutes":%s,"commit":"%s","cpu":"%s"}\n' \
+      "$name" "$config" "$(sed -n 's/^algo = "\(.*\)"$/\1/p' "$dir/config.toml")" "$seed" "$minutes" \
+      "$(cat "$dir/commit-at-launch")" \
+      "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc --all) cores" > "$dir/run.json"
+    evaluate "$dir" "$label"
+    archive "$dir" "results/runs/sixty/$name"
+    "$0" tables --skip-goalscale
+    ;;
   run)
     # One entry of RUNS by its archive name: train (or resume), evaluate, archive.
     for entry in "${RUNS[@]}"; do
@@ -330,6 +363,26 @@ PY
     "$bin" report --kind test --out results/test-path \
       --note "Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
       $r/nav/*/eval/test-path $r/ablations/*/eval/test-path $r/paper/*/eval/test-path
+    # The 60-minute target (`sixty`): Env1-3 of the timed distributed runs, and what each reached.
+    if compgen -G "$r/sixty/*/eval/test/eval.json" > /dev/null; then
+      "$bin" report --kind test --out results/sixty \
+        --note "The 60-minute target: acrnav run (./scripts/main.sh's distributed run, 2 shm actors) stopped after 60 minutes of wall clock on the otherwise idle 2-core machine (results/runs/sixty/*/run.json: config, seed, commit, CPU). Fixed sets of 500 episodes, eval seed 1000." \
+        $r/sixty/*/eval/test
+      python3 - $r/sixty/*/ > results/sixty/budget.md <<'PY'
+import json, sys
+print("# The 60-minute runs: what each reached\n")
+print("| run | label | CPU | env steps | updates | env steps/s | updates/s |")
+print("|---|---|---|---|---|---|---|")
+for d in sys.argv[1:]:
+    run = json.load(open(f"{d}/run.json"))
+    label = json.load(open(f"{d}/eval/test/eval.json"))["label"]
+    last = [json.loads(l) for l in open(f"{d}/metrics.jsonl") if '"kind":"train"' in l.replace(" ", "")][-1]
+    wall = last["wall_s"]
+    print(f"| {run['name']} | {label} | {run['cpu']} | {last['env_steps']:.0f} | {last['updates']:.0f} "
+          f"| {last['env_steps'] / wall:.0f} | {last['updates'] / wall:.1f} |")
+print("\nFrom each run's last progress line (metrics.jsonl). Made by: `./scripts/nav-experiments.sh tables`")
+PY
+    fi
     # The headline of results/navigation.md and README.md, read from the tables just written.
     python3 scripts/headline.py results > results/headline.md
     # The shipped policy: ACR-TD3 at the headline's budget (2.4M steps, adopted in round 16, the
