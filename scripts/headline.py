@@ -32,10 +32,12 @@ _spec.loader.exec_module(val_seven)
 RECIPE = val_seven.RECIPE
 ALGORITHMS = [RECIPE, "TD3", "SAC", "DDPG"]
 # (label suffix, what the budget is, the heading of its table in val-seven.md): the recipe's budget
-# since round 14 first, then twice it.
+# since round 17 first, then the one of rounds 14-16.
 BUDGETS = [
-    (val_seven.BUDGET_SUFFIX, "the recipe's 1.2M steps (configs/nav.toml)", val_seven.BUDGET_TITLE),
-    (val_seven.DOUBLED_SUFFIX, "2.4M steps (configs/ablations/nav-budget-2400k.toml)", val_seven.DOUBLED_TITLE),
+    (val_seven.DOUBLED_SUFFIX, "the recipe's 2.4M steps (configs/nav.toml since round 17)",
+     val_seven.DOUBLED_TITLE),
+    (val_seven.BUDGET_SUFFIX, "1.2M steps (configs/ablations/nav-1200k.toml, the recipe of rounds 14-16)",
+     val_seven.BUDGET_TITLE),
 ]
 
 

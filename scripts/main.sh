@@ -2,7 +2,7 @@
 # The main job, from a fresh clone: setup (idempotent), release build, then the distributed
 # training run on this machine: replay-server, learner and 2 actor-workers as separate processes
 # over iceoryx2 shared memory (configs/nav.toml, the navigation recipe: ACR-TD3 on procedural
-# worlds, 1.2M environment steps; configs/repro.toml is the paper-protocol arm), one progress
+# worlds, 2.4M environment steps; configs/repro.toml is the paper-protocol arm), one progress
 # display, run directory runs/distributed (resumed if it exists), then the evaluation of the final
 # policy on env1-3 (fixed set of 500 episodes each). Ctrl-C stops every process with final checkpoints.
 # Extra arguments go to `acrnav run` (e.g. --actors 4 --transport grpc --minutes 30 --out DIR).

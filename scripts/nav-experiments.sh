@@ -78,11 +78,16 @@ archive() { # run dir, archive dir
 # The recipe's ACR-TD3 (nav/acr-td3-s*) was trained as configs/ablations/nav-acr-light.toml, which
 # became configs/nav.toml after its validation numbers; the ACR-TD3 runs at the paper's weights
 # moved to ablations/acr-paper-coef-s* (their archived config.toml is the resolved config).
-# Round 14 moved the recipe to 1.2M steps: configs/nav.toml is now what was
+# Round 14 moved the recipe to 1.2M steps: configs/nav.toml became what was
 # configs/ablations/nav-budget-1200k.toml, whose runs (ablations/budget-1200k-*, labels
-# `<algorithm> budget-1200k`) are the headline; the 600k recipe that nav/* trained with, and that
+# `<algorithm> budget-1200k`) were the headline of rounds 14-16; the 600k recipe that nav/* trained with, and that
 # every 600k ablation is judged against, is configs/ablations/nav-600k.toml. The runs' run.json
 # keep the path they were launched with.
+# Round 17's last arm (SAC's third seed at 2.4M) moved the recipe to 2.4M steps: configs/nav.toml
+# is now configs/ablations/nav-budget-2400k.toml without the replay checkpoint (a config test holds
+# the two one field apart), whose runs (ablations/budget-2400k-*, labels `<algorithm>
+# budget-2400k`) are the headline; the 1.2M recipe that budget-1200k-* trained with, and that the
+# budget ablations of rounds 15-18 are judged against, is configs/ablations/nav-1200k.toml.
 RUNS=(
   "nav/acr-td3-s0 configs/ablations/nav-600k.toml acr-td3 0 ACR-TD3"
   "nav/acr-td3-s1 configs/ablations/nav-600k.toml acr-td3 1 ACR-TD3"
@@ -133,12 +138,12 @@ RUNS=(
   "ablations/stack-s2 configs/ablations/nav-stack.toml acr-td3 2 ACR-TD3 stack"
   # Round 12 (Next 1): the recipe at twice the budget, 1.2M environment steps, 3 seeds; stated
   # before its runs.
-  "ablations/budget-1200k-s0 configs/nav.toml acr-td3 0 ACR-TD3 budget-1200k"
-  "ablations/budget-1200k-s1 configs/nav.toml acr-td3 1 ACR-TD3 budget-1200k"
-  "ablations/budget-1200k-s2 configs/nav.toml acr-td3 2 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s0 configs/ablations/nav-1200k.toml acr-td3 0 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s1 configs/ablations/nav-1200k.toml acr-td3 1 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s2 configs/ablations/nav-1200k.toml acr-td3 2 ACR-TD3 budget-1200k"
   # Round 13 (Next 1): seeds 3 and 4 of the budget; stated before their runs.
-  "ablations/budget-1200k-s3 configs/nav.toml acr-td3 3 ACR-TD3 budget-1200k"
-  "ablations/budget-1200k-s4 configs/nav.toml acr-td3 4 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s3 configs/ablations/nav-1200k.toml acr-td3 3 ACR-TD3 budget-1200k"
+  "ablations/budget-1200k-s4 configs/ablations/nav-1200k.toml acr-td3 4 ACR-TD3 budget-1200k"
   # Round 12 (Next 2): the discount, agent.gamma 0.99 instead of 0.97, 3 seeds at 600k; stated
   # before its runs.
   "ablations/gamma99-s0 configs/ablations/nav-gamma99.toml acr-td3 0 ACR-TD3 gamma-0.99"
@@ -150,15 +155,15 @@ RUNS=(
   "ablations/nstep3-s2 configs/ablations/nav-nstep3.toml acr-td3 2 ACR-TD3 n-step-3"
   # Round 14 (results/navigation.md, Next 1): the baselines at the budget round 13 adopted,
   # 1.2M environment steps, 3 seeds each, before the headline moves; stated before their runs.
-  "ablations/budget-1200k-td3-s0 configs/nav.toml td3 0 TD3 budget-1200k"
-  "ablations/budget-1200k-td3-s1 configs/nav.toml td3 1 TD3 budget-1200k"
-  "ablations/budget-1200k-td3-s2 configs/nav.toml td3 2 TD3 budget-1200k"
-  "ablations/budget-1200k-sac-s0 configs/nav.toml sac 0 SAC budget-1200k"
-  "ablations/budget-1200k-sac-s1 configs/nav.toml sac 1 SAC budget-1200k"
-  "ablations/budget-1200k-sac-s2 configs/nav.toml sac 2 SAC budget-1200k"
-  "ablations/budget-1200k-ddpg-s0 configs/nav.toml ddpg 0 DDPG budget-1200k"
-  "ablations/budget-1200k-ddpg-s1 configs/nav.toml ddpg 1 DDPG budget-1200k"
-  "ablations/budget-1200k-ddpg-s2 configs/nav.toml ddpg 2 DDPG budget-1200k"
+  "ablations/budget-1200k-td3-s0 configs/ablations/nav-1200k.toml td3 0 TD3 budget-1200k"
+  "ablations/budget-1200k-td3-s1 configs/ablations/nav-1200k.toml td3 1 TD3 budget-1200k"
+  "ablations/budget-1200k-td3-s2 configs/ablations/nav-1200k.toml td3 2 TD3 budget-1200k"
+  "ablations/budget-1200k-sac-s0 configs/ablations/nav-1200k.toml sac 0 SAC budget-1200k"
+  "ablations/budget-1200k-sac-s1 configs/ablations/nav-1200k.toml sac 1 SAC budget-1200k"
+  "ablations/budget-1200k-sac-s2 configs/ablations/nav-1200k.toml sac 2 SAC budget-1200k"
+  "ablations/budget-1200k-ddpg-s0 configs/ablations/nav-1200k.toml ddpg 0 DDPG budget-1200k"
+  "ablations/budget-1200k-ddpg-s1 configs/ablations/nav-1200k.toml ddpg 1 DDPG budget-1200k"
+  "ablations/budget-1200k-ddpg-s2 configs/ablations/nav-1200k.toml ddpg 2 DDPG budget-1200k"
   # Round 15 (Next 1 of round 14): updates or data, updates_per_step 0.5 at 600k, 3 seeds;
   # stated before their runs.
   "ablations/utd05-s0 configs/ablations/nav-utd05.toml acr-td3 0 ACR-TD3 updates-0.5"
@@ -346,13 +351,15 @@ PY
     label_of() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['label'])" "$1"; }
     # Headline: the recipe, every algorithm with its seeds.
     "$bin" report --kind test --out results \
-      --note "Recipe configs/nav.toml (1.2M environment steps per run since round 14: the rows labelled <algorithm> budget-1200k are the headline; the unlabelled ACR-TD3, TD3, SAC and DDPG rows are the recipe at 600k, configs/ablations/nav-600k.toml, that every 600k ablation is judged against). Fixed evaluation set of 500 episodes per world, eval seed 1000, each world's own goal rule. Paper-protocol arm (configs/repro.toml, 6 x 6 m arena, 500k steps, 1 seed): the rows marked (paper protocol)." \
+      --note "Recipe configs/nav.toml (2.4M environment steps per run since round 17: the rows labelled <algorithm> budget-2400k are the headline; those labelled <algorithm> budget-1200k are the recipe at 1.2M, configs/ablations/nav-1200k.toml, the headline of rounds 14-16; the unlabelled ACR-TD3, TD3, SAC and DDPG rows are the recipe at 600k, configs/ablations/nav-600k.toml, that every 600k ablation is judged against). Fixed evaluation set of 500 episodes per world, eval seed 1000, each world's own goal rule. Paper-protocol arm (configs/repro.toml, 6 x 6 m arena, 500k steps, 1 seed): the rows marked (paper protocol)." \
       $r/nav/*/eval/test $r/ablations/*/eval/test $r/paper/*/eval/test
     "$bin" report --kind validation --out results \
       --note "Validation worlds (scenarios/validation/) and the training generator: tuning only, never trained on." \
-      $r/nav/*/eval/val $r/ablations/budget-1200k-*/eval/val $r/paper/*/eval/val
+      $r/nav/*/eval/val $r/ablations/budget-1200k-*/eval/val \
+      $r/ablations/budget-2400k-s[0-9]*/eval/val $r/ablations/budget-2400k-{td3,sac,ddpg}-s*/eval/val \
+      $r/paper/*/eval/val
     "$bin" report --kind ablations --out results \
-      --note "Each label is one recipe, at equal budget (600k environment steps) unless its label says otherwise. ACR-TD3 = configs/ablations/nav-600k.toml, the recipe at 600k (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/nav.toml since round 14 (1.2M environment steps, the one budget not at 600k; adopted in round 13, trained as configs/ablations/nav-budget-1200k.toml, and TD3/SAC/DDPG budget-1200k the baselines at it); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); n-step-3 = configs/ablations/nav-nstep3.toml (three-step returns); updates-0.5 = configs/ablations/nav-utd05.toml (0.5 updates per environment step instead of 0.25); bf16 = configs/ablations/nav-bf16.toml (bf16 matrix products in the learner); budget-2400k = configs/ablations/nav-budget-2400k.toml (2.4M environment steps, twice the recipe's budget); 2400k-updates-0.125 = configs/ablations/nav-budget-2400k-utd0125.toml (2.4M steps at 0.125 updates per step, round 18); 2400k-updates-0.125-target-0.75 = configs/ablations/nav-budget-2400k-utd0125-target075.toml (round 18's with agent.target_min_weight 0.75, round 19); 2400k-updates-0.125-target-noise-0.1 = configs/ablations/nav-budget-2400k-utd0125-tnoise01.toml (round 18's with agent.target_noise 0.1, round 20); TD3 = all three ACR terms off. See results/navigation.md." \
+      --note "Each label is one recipe, at equal budget (600k environment steps) unless its label says otherwise. ACR-TD3 = configs/ablations/nav-600k.toml, the recipe at 600k (eq. 4 x0.03, eq. 5 x1, eq. 6 x0.1); paper-weights = configs/ablations/nav-acr-paper-coef.toml (x0.1, x1, x1); eq.10-reward = configs/ablations/nav-gdis.toml (paper weights, eq. 10 instead of the progress term); mild-slow-penalty = configs/ablations/nav-mild-slow.toml (eq. 12's r_v -2 instead of -10); history-4 = configs/ablations/nav-history4.toml (four LiDAR deltas instead of two); mover-approach = configs/ablations/nav-mover.toml (reward term mover_coef 10); fast-movers = configs/ablations/nav-fast-movers.toml (generator movers 0.1-0.5 m/s); fast-drive = configs/ablations/nav-fast-drive.toml (eq. 12's V 0.5 m/s instead of 0.3, r_v -25 instead of -10); reverse = configs/ablations/nav-reverse.toml (robot.v_min -0.25 m/s: the robot may reverse); reverse-priced = configs/ablations/nav-reverse-priced.toml (reverse, and eq. 12 charges it the deviation penalty, not r_v); stack = configs/ablations/nav-stack.toml (reverse-priced, mover-approach and fast-movers together); budget-1200k = configs/ablations/nav-1200k.toml (1.2M environment steps; adopted in round 13, the recipe of rounds 14-16, trained as configs/ablations/nav-budget-1200k.toml, then configs/nav.toml; TD3/SAC/DDPG budget-1200k the baselines at it); gamma-0.99 = configs/ablations/nav-gamma99.toml (discount 0.99 instead of 0.97); n-step-3 = configs/ablations/nav-nstep3.toml (three-step returns); updates-0.5 = configs/ablations/nav-utd05.toml (0.5 updates per environment step instead of 0.25); bf16 = configs/ablations/nav-bf16.toml (bf16 matrix products in the learner); budget-2400k = configs/ablations/nav-budget-2400k.toml (2.4M environment steps; adopted in round 16, configs/nav.toml since round 17 with the replay checkpoint off); 2400k-updates-0.125 = configs/ablations/nav-budget-2400k-utd0125.toml (2.4M steps at 0.125 updates per step, round 18); 2400k-updates-0.125-target-0.75 = configs/ablations/nav-budget-2400k-utd0125-target075.toml (round 18's with agent.target_min_weight 0.75, round 19); 2400k-updates-0.125-target-noise-0.1 = configs/ablations/nav-budget-2400k-utd0125-tnoise01.toml (round 18's with agent.target_noise 0.1, round 20); TD3 = all three ACR terms off. See results/navigation.md." \
       $r/nav/*acr-td3*/eval/val $r/nav/td3-*/eval/val $r/ablations/*/eval/val
     "$bin" report --kind validation --out results/val-cross \
       --note "val-cross (scenarios/validation/val-cross.toml, round 9): the test worlds' failure kind in its own layout, goals by the test worlds' rule; tuning only. Every archived recipe, each label its seeds." \
@@ -401,7 +408,7 @@ PY
     mkdir -p results/policies/acr-td3-nav
     cp "$best/policy.safetensors" "$best/config.toml" "$best/run.json" results/policies/acr-td3-nav/
     cp -r "$best/eval" results/policies/acr-td3-nav/
-    printf '%s\n' "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml, the recipe at twice its budget; the headline since round 17): the seed with the best mean validation success, from $best." \
+    printf '%s\n' "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml: the recipe, configs/nav.toml, with its replay buffer checkpointed; the headline since round 17): the seed with the best mean validation success, from $best." \
       "Evaluate it anywhere: acrnav eval --policy results/policies/acr-td3-nav/policy.safetensors --scenarios env3" \
       > results/policies/acr-td3-nav/README.md
     # The goal-normalisation fix on the paper-protocol policies, without retraining. Skipped with

@@ -8,13 +8,14 @@ per seed, its mean over seeds with a 95 % CI over seeds (Student t), the six-wor
 and the difference to the 600k recipe's ACR-TD3 (label `ACR-TD3`, configs/ablations/nav-600k.toml,
 the base of every 600k ablation) paired by training seed, per seed and as a mean over the shared
 seeds ± 95 % CI (Student t, n - 1 degrees of freedom): the figure the adoption rule of a change
-reads (its CI above zero). A second table compares every algorithm at the recipe's budget since
-round 14 (1.2M steps, configs/nav.toml; labels `<algorithm> budget-1200k`) with ACR-TD3 there: the
-headline's comparison. A third compares the budget ablations (AGAINST_BUDGET: that budget's
+reads (its CI above zero). A second table compares every algorithm at the recipe's budget of rounds
+14-16 (1.2M steps, configs/ablations/nav-1200k.toml; labels `<algorithm> budget-1200k`) with
+ACR-TD3 there: the headline's comparison of those rounds. A third compares the budget ablations (AGAINST_BUDGET: that budget's
 update count on 600k steps, twice the budget, and twice the budget's data at the 1.2M budget's
 update count) with the same reference, and AGAINST_DOUBLED with ACR-TD3 at 2.4M. Once an algorithm
 other than ACR-TD3 has runs at twice the budget (labels `<algorithm> budget-2400k`, round 17), a
-fourth compares every algorithm there with ACR-TD3 there, and a fifth each algorithm at 2.4M
+fourth compares every algorithm there with ACR-TD3 there (the headline's comparison since the
+recipe moved to 2.4M, configs/nav.toml), and a fifth each algorithm at 2.4M
 with itself at 1.2M. A sixth judges AGAINST_ROUND_18 (round 19: a less pessimistic target) against
 round 18's runs, on success and on path efficiency (the seven-world mean of each world's mean
 over its successful episodes; lower is more direct), paired by seed.
@@ -29,13 +30,13 @@ import sys
 # Two-sided 95 % Student t quantiles by degrees of freedom (n - 1 seeds).
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 RECIPE = "ACR-TD3"
-# Labels of the runs at the adopted budget end in this (`TD3 budget-1200k`, ...).
+# Labels of the runs at the budget of rounds 14-16, 1.2M steps, end in this (`TD3 budget-1200k`, ...).
 BUDGET_SUFFIX = " budget-1200k"
-# Labels of the runs at twice that budget, 2.4M steps (rounds 16 and 17).
+# Labels of the runs at twice that budget, 2.4M steps (rounds 16 and 17; the recipe since round 17).
 DOUBLED_SUFFIX = " budget-2400k"
 # The headings of the per-budget tables (scripts/headline.py finds them by these).
-BUDGET_TITLE = "At the recipe's budget (1.2M steps)"
-DOUBLED_TITLE = "At twice the budget (2.4M steps)"
+BUDGET_TITLE = "At 1.2M steps (the recipe of rounds 14-16)"
+DOUBLED_TITLE = "At 2.4M steps (the recipe since round 17)"
 # Recipes judged against the recipe at its 1.2M budget, not against 600k (results/navigation.md):
 # the 1.2M budget's update count on 600k steps (round 15: updates or data), and twice the budget.
 AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k", "ACR-TD3 2400k-updates-0.125"]
@@ -196,10 +197,11 @@ def main():
     )
     order = [RECIPE] + sorted(l for l in runs if l != RECIPE)
     table(runs, RECIPE, order)
-    # The recipe's budget (adopted in round 13, the headline's since round 14): every algorithm at
-    # 1.2M against ACR-TD3 at 1.2M.
+    # The recipe's budget of rounds 14-16 (adopted in round 13): every algorithm at 1.2M against
+    # ACR-TD3 at 1.2M.
     budget_table(runs, order, BUDGET_SUFFIX, BUDGET_TITLE,
-                 "the recipe at 1.2M steps (configs/nav.toml), the headline's budget")
+                 "the recipe at 1.2M steps (configs/ablations/nav-1200k.toml), the headline's budget "
+                 "of rounds 14-16")
     ablation_table(
         runs, RECIPE + BUDGET_SUFFIX, AGAINST_BUDGET, "Budget ablations",
         "Recipes judged against the recipe at 1.2M steps. `updates-0.5`: 600k steps at 0.5 "
@@ -209,10 +211,11 @@ def main():
             "`2400k-updates-0.125`: 2.4M steps at 0.125, the 1.2M recipe's update count on twice "
             "its data (round 18: data alone helps if the paired CI lies above zero).",
     )
-    # Round 17: every algorithm at twice the budget against ACR-TD3 there (the comparison the
-    # headline would move to), and each algorithm at 2.4M against itself at 1.2M.
+    # Round 17: every algorithm at twice the budget against ACR-TD3 there (the headline's
+    # comparison since the recipe moved to 2.4M), and each algorithm at 2.4M against itself at 1.2M.
     budget_table(runs, order, DOUBLED_SUFFIX, DOUBLED_TITLE,
-                 "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml)")
+                 "ACR-TD3 at 2.4M steps (configs/ablations/nav-budget-2400k.toml; the recipe, "
+                 "configs/nav.toml, since round 17)")
     doubled = [l for l in order if l.endswith(DOUBLED_SUFFIX)]
     doubled_ref = RECIPE + DOUBLED_SUFFIX
     ablation_table(
@@ -238,7 +241,8 @@ def main():
     if gains:
         print(
             "\n## What twice the budget gives each algorithm: 2.4M against 1.2M steps\n\n"
-            "Each algorithm at 2.4M steps against the same algorithm at 1.2M (configs/nav.toml), "
+            "Each algorithm at 2.4M steps against the same algorithm at 1.2M "
+            "(configs/ablations/nav-1200k.toml), "
             "paired by seed.\n"
         )
         for i, label in enumerate(gains):

@@ -205,33 +205,40 @@ fn the_recipe_and(path: &str) -> (TrainConfig, TrainConfig) {
 }
 
 /// The recipe at 600k (`configs/ablations/nav-600k.toml`: what `results/runs/nav/` trained with
-/// and every 600k ablation is judged against) is the recipe (`configs/nav.toml`, 1.2M steps since
-/// round 14) with only the budget changed: an edit to one of the two alone fails here.
+/// and every 600k ablation is judged against) and at 1.2M (`configs/ablations/nav-1200k.toml`:
+/// what the `budget-1200k` runs, the headline of rounds 14-16, trained with) are the recipe
+/// (`configs/nav.toml`, 2.4M steps since round 17's last arm) with only the budget changed: an
+/// edit to one of them alone fails here.
 #[test]
-fn the_600k_recipe_is_the_recipe_with_half_its_budget() {
-    let (recipe, mut base) = the_recipe_and("configs/ablations/nav-600k.toml");
-    assert_eq!(recipe.train.total_env_steps, 1_200_000);
-    assert_eq!(base.train.total_env_steps, 600_000);
-    base.train.total_env_steps = recipe.train.total_env_steps;
-    assert_eq!(
-        base, recipe,
-        "nav-600k.toml differs from nav.toml beyond the budget"
-    );
+fn the_600k_and_1200k_recipes_are_the_recipe_at_a_quarter_and_half_its_budget() {
+    for (path, steps) in [
+        ("configs/ablations/nav-600k.toml", 600_000),
+        ("configs/ablations/nav-1200k.toml", 1_200_000),
+    ] {
+        let (recipe, mut base) = the_recipe_and(path);
+        assert_eq!(recipe.train.total_env_steps, 2_400_000);
+        assert_eq!(base.train.total_env_steps, steps, "{path}");
+        base.train.total_env_steps = recipe.train.total_env_steps;
+        assert_eq!(
+            base, recipe,
+            "{path} differs from nav.toml beyond the budget"
+        );
+    }
 }
 
-/// Twice the recipe's budget (`configs/ablations/nav-budget-2400k.toml`, round 15) is the recipe
-/// with the budget doubled and the replay buffer checkpointed (so that its runs, longer than a
-/// session, resume with their buffer), nothing else: an edit to the recipe alone fails here.
+/// The 2.4M runs' config (`configs/ablations/nav-budget-2400k.toml`, round 15's ablation, the
+/// recipe since round 17) is the recipe with the replay buffer checkpointed (so that its runs,
+/// longer than a session, resume with their buffer), nothing else: an edit to the recipe alone
+/// fails here.
 #[test]
-fn the_2400k_ablation_is_the_recipe_with_twice_its_budget() {
+fn the_2400k_runs_config_is_the_recipe_with_its_replay_checkpointed() {
     let (recipe, mut long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
-    assert_eq!(long.train.total_env_steps, 2 * recipe.train.total_env_steps);
+    assert_eq!(long.train.total_env_steps, recipe.train.total_env_steps);
     assert!(long.train.checkpoint_replay && !recipe.train.checkpoint_replay);
-    long.train.total_env_steps = recipe.train.total_env_steps;
     long.train.checkpoint_replay = recipe.train.checkpoint_replay;
     assert_eq!(
         long, recipe,
-        "nav-budget-2400k.toml differs from nav.toml beyond the budget and checkpoint_replay"
+        "nav-budget-2400k.toml differs from nav.toml beyond checkpoint_replay"
     );
 }
 
@@ -239,10 +246,11 @@ fn the_2400k_ablation_is_the_recipe_with_twice_its_budget() {
 /// ablation with half its update ratio, the 1.2M recipe's update count, nothing else.
 #[test]
 fn the_2400k_half_updates_ablation_is_the_2400k_one_at_half_its_update_ratio() {
-    let (recipe, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
+    let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
     let (_, mut half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
+    let (_, at_1200k) = the_recipe_and("configs/ablations/nav-1200k.toml");
     let updates = |c: &TrainConfig| c.train.total_env_steps as f64 * c.train.updates_per_step;
-    assert_eq!(updates(&half), updates(&recipe));
+    assert_eq!(updates(&half), updates(&at_1200k));
     assert_eq!(
         half.train.updates_per_step * 2.0,
         long.train.updates_per_step
