@@ -383,7 +383,7 @@ print("|---|---|---|---|---|---|---|")
 for d in sys.argv[1:]:
     run = json.load(open(f"{d}/run.json"))
     label = json.load(open(f"{d}/eval/test/eval.json"))["label"]
-    last = [json.loads(l) for l in open(f"{d}/metrics.jsonl") if '"kind":"train"' in l.replace(" ", "")][-1]
+    last = [r for r in map(json.loads, open(f"{d}/metrics.jsonl")) if r.get("kind") == "train"][-1]
     wall = last["wall_s"]
     print(f"| {run['name']} | {label} | {run['cpu']} | {last['env_steps']:.0f} | {last['updates']:.0f} "
           f"| {last['env_steps'] / wall:.0f} | {last['updates'] / wall:.1f} |")
