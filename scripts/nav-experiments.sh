@@ -13,8 +13,9 @@
 #   ./scripts/nav-experiments.sh crosseval                     # val-cross for every archived run
 #   ./scripts/nav-experiments.sh all                           # every run of the tables, then tables
 #   ./scripts/nav-experiments.sh sixty NAME CONFIG LABEL [SEED] # the 60-minute target: `acrnav run`
-#                                   (what ./scripts/main.sh runs) for 60 minutes of wall clock on
-#                                   the idle machine -> results/runs/sixty/NAME, then tables
+#                                   (what ./scripts/main.sh runs; more flags in ACRNAV_RUN_FLAGS)
+#                                   for 60 minutes of wall clock on the idle machine ->
+#                                   results/runs/sixty/NAME, then tables
 # (`all` is ~35 min per pair of runs on the 2-core machine; a finished run, one with run.json, is
 # not redone.)
 #
@@ -289,11 +290,15 @@ PY
     echo "${ACRNAV_COMMIT:-$(git rev-parse HEAD)}" > "$dir/commit-at-launch"
     # Its own evaluation is skipped (--eval-episodes 0): `evaluate` runs the fixed sets, and
     # keeps the test worlds out of this log.
-    "$bin" run --config "$config" --seed "$seed" --minutes "$minutes" --eval-episodes 0 --out "$dir"
+    # ACRNAV_RUN_FLAGS: more flags of `acrnav run` (e.g. "--learner-threads 2"), recorded in
+    # run.json; none means main.sh's defaults.
+    read -r -a flags <<<"${ACRNAV_RUN_FLAGS:-}"
+    "$bin" run --config "$config" --seed "$seed" --minutes "$minutes" --eval-episodes 0 \
+      ${flags[@]+"${flags[@]}"} --out "$dir"
     # The machine's cores (nproc --all), not this process's affinity.
-    printf '{"name":"sixty/%s","config":"%s","algo":"%s","seed":%s,"minutes":%s,"commit":"%s","cpu":"%s"}\n' \
+    printf '{"name":"sixty/%s","config":"%s","algo":"%s","seed":%s,"minutes":%s,"run_flags":"%s","commit":"%s","cpu":"%s"}\n' \
       "$name" "$config" "$(sed -n 's/^algo = "\(.*\)"$/\1/p' "$dir/config.toml")" "$seed" "$minutes" \
-      "$(cat "$dir/commit-at-launch")" \
+      "${flags[*]+"${flags[*]}"}" "$(cat "$dir/commit-at-launch")" \
       "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc --all) cores" > "$dir/run.json"
     evaluate "$dir" "$label"
     archive "$dir" "results/runs/sixty/$name"
@@ -378,14 +383,15 @@ PY
       python3 - $r/sixty/*/ > results/sixty/budget.md <<'PY'
 import json, sys
 print("# The 60-minute runs: what each reached\n")
-print("| run | label | CPU | env steps | updates | env steps/s | updates/s |")
-print("|---|---|---|---|---|---|---|")
+print("| run | label | `acrnav run` flags | CPU | env steps | updates | env steps/s | updates/s |")
+print("|---|---|---|---|---|---|---|---|")
 for d in sys.argv[1:]:
     run = json.load(open(f"{d}/run.json"))
     label = json.load(open(f"{d}/eval/test/eval.json"))["label"]
     last = [r for r in map(json.loads, open(f"{d}/metrics.jsonl")) if r.get("kind") == "train"][-1]
     wall = last["wall_s"]
-    print(f"| {run['name']} | {label} | {run['cpu']} | {last['env_steps']:.0f} | {last['updates']:.0f} "
+    flags = run.get("run_flags") or "(main.sh's defaults)"
+    print(f"| {run['name']} | {label} | {flags} | {run['cpu']} | {last['env_steps']:.0f} | {last['updates']:.0f} "
           f"| {last['env_steps'] / wall:.0f} | {last['updates'] / wall:.1f} |")
 print("\nFrom each run's last progress line (metrics.jsonl). Made by: `./scripts/nav-experiments.sh tables`")
 PY

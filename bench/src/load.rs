@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
 use acrnav_ops::AuthChannel;
-use acrnav_ops::children::{Proc, sibling, spawn, stop, wait_addr};
+use acrnav_ops::children::{Proc, Threads, sibling, spawn, stop, wait_addr};
 use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::monitor_client::MonitorClient;
 use acrnav_proto::v1::{ReplayInfo, ReplayInfoRequest, Stats, StatsRequest, TransitionBatch};
@@ -431,7 +431,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
             &replay_args,
             "replay-server",
             &work,
-            args.threads,
+            Threads::passive(args.threads),
         )?);
         let replay = wait_addr(
             &work.join("replay.addr"),
@@ -458,7 +458,13 @@ pub fn run(args: &LoadBenchArgs) -> Result<()> {
                 "--checkpoint-every-s".into(),
                 "0".into(),
             ];
-            procs.push(spawn(bin, &learner_args, "learner", &work, args.threads)?);
+            procs.push(spawn(
+                bin,
+                &learner_args,
+                "learner",
+                &work,
+                Threads::passive(args.threads),
+            )?);
             learner = Some(wait_addr(
                 &work.join("learner.addr"),
                 &mut procs[1],

@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 use crate::supervise::{Decision, Restarts};
 use acrnav_learner::Algo;
 use acrnav_learner::train::{TrainConfig, Transport};
-use acrnav_ops::children::{Proc, respawn, sibling, spawn, stop, wait_addr};
+use acrnav_ops::children::{OmpWait, Proc, Threads, respawn, sibling, spawn, stop, wait_addr};
 use acrnav_ops::connect::Connector;
 use acrnav_proto::v1::{Stats, StatsRequest};
 use anyhow::{Context, Result, bail};
@@ -67,6 +67,14 @@ pub struct RunArgs {
     /// Threads of each process's libtorch (1 suits a 2-core machine).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Threads of the learner's libtorch (default: --threads): the learner's updates pace the
+    /// whole run, the actors' inference is light.
+    #[arg(long)]
+    pub learner_threads: Option<usize>,
+    /// What the learner's idle libtorch threads do (`OMP_WAIT_POLICY`): passive (sleep) or active
+    /// (spin). Every other process's threads sleep.
+    #[arg(long, value_enum, default_value_t = OmpWait::Passive)]
+    pub learner_omp_wait: OmpWait,
 }
 
 /// A run name for iceoryx2 that is stable for one run directory (so a restart finds and cleans
@@ -149,7 +157,11 @@ pub fn run(args: &RunArgs) -> Result<()> {
         );
     }
     let actors = cfg.distributed.actors;
-    let threads = args.threads;
+    let threads = Threads::passive(args.threads);
+    let learner_threads = Threads {
+        count: args.learner_threads.unwrap_or(args.threads),
+        wait: args.learner_omp_wait,
+    };
     let d = cfg.layout().obs_dim();
     let cfg_arg = cfg_path.display().to_string();
     let mut procs: Vec<Proc> = Vec::new();
@@ -221,7 +233,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &learner_args,
             "learner",
             &logs,
-            threads,
+            learner_threads,
         )?);
         let learner = wait_addr(
             &addrs.join("learner"),

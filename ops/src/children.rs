@@ -56,6 +56,46 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> ChildError {
     move |source| ChildError::Io { what, source }
 }
 
+/// What a child's idle OpenMP (libtorch intra-op) threads do between parallel regions
+/// (`OMP_WAIT_POLICY`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OmpWait {
+    /// They sleep: no CPU taken from the processes beside it, a wake-up per parallel region.
+    Passive,
+    /// They spin (libgomp's default): faster hand-offs between a pool's threads, a core kept busy.
+    Active,
+}
+
+impl OmpWait {
+    /// The `OMP_WAIT_POLICY` value.
+    pub fn as_env(self) -> &'static str {
+        match self {
+            OmpWait::Passive => "PASSIVE",
+            OmpWait::Active => "ACTIVE",
+        }
+    }
+}
+
+/// A child's libtorch thread pool: its size (`OMP_NUM_THREADS`) and wait policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Threads {
+    /// Intra-op threads.
+    pub count: usize,
+    /// What the idle ones do.
+    pub wait: OmpWait,
+}
+
+impl Threads {
+    /// `count` threads that sleep when idle (what every child got before the learner's pool
+    /// became its own setting).
+    pub fn passive(count: usize) -> Self {
+        Threads {
+            count,
+            wait: OmpWait::Passive,
+        }
+    }
+}
+
 /// One started child.
 pub struct Proc {
     /// Name in messages and of the log file.
@@ -68,7 +108,7 @@ pub struct Proc {
     pub bin: PathBuf,
     /// Arguments (see [`Proc::set_arg`]).
     pub args: Vec<String>,
-    threads: usize,
+    threads: Threads,
     /// When it was (re)started.
     pub started: Instant,
 }
@@ -105,14 +145,14 @@ pub fn sibling(name: &str) -> Result<PathBuf, ChildError> {
     Ok(p)
 }
 
-/// Starts `bin` with its output in `<dir>/<name>.log`, one libtorch thread pool of `threads` and
-/// a parent-death signal (SIGTERM), so it dies with its parent.
+/// Starts `bin` with its output in `<dir>/<name>.log`, its libtorch thread pool set by `threads`
+/// and a parent-death signal (SIGTERM), so it dies with its parent.
 pub fn spawn(
     bin: &Path,
     args: &[String],
     name: &str,
     dir: &Path,
-    threads: usize,
+    threads: Threads,
 ) -> Result<Proc, ChildError> {
     let log = dir.join(format!("{name}.log"));
     let file = std::fs::File::create(&log).map_err(io(format!("creating {}", log.display())))?;
@@ -152,7 +192,7 @@ fn start(
     args: &[String],
     name: &str,
     file: std::fs::File,
-    threads: usize,
+    threads: Threads,
 ) -> Result<Child, ChildError> {
     let mut cmd = Command::new(bin);
     cmd.args(args)
@@ -162,8 +202,8 @@ fn start(
                 .map_err(io(format!("the log file of {name}")))?,
         )
         .stderr(file)
-        .env("OMP_NUM_THREADS", threads.to_string())
-        .env("OMP_WAIT_POLICY", "PASSIVE");
+        .env("OMP_NUM_THREADS", threads.count.to_string())
+        .env("OMP_WAIT_POLICY", threads.wait.as_env());
     if std::env::var_os("RUST_LOG").is_none() {
         cmd.env("RUST_LOG", "info");
     }
@@ -240,12 +280,54 @@ mod tests {
     }
 
     #[test]
+    fn a_child_and_its_restart_get_their_thread_pool_settings() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let out = dir.path().join("omp");
+        let script = format!(
+            "echo \"$OMP_NUM_THREADS $OMP_WAIT_POLICY\" >> {}",
+            out.display()
+        );
+        let threads = Threads {
+            count: 2,
+            wait: OmpWait::Active,
+        };
+        let mut p = spawn(
+            Path::new("/bin/sh"),
+            &sh(&script),
+            "omp",
+            dir.path(),
+            threads,
+        )
+        .expect("sh starts");
+        let _ = p.child.wait();
+        respawn(&mut p, "test").expect("restarts");
+        let _ = p.child.wait();
+        let mut q = spawn(
+            Path::new("/bin/sh"),
+            &sh(&script),
+            "omp-default",
+            dir.path(),
+            Threads::passive(1),
+        )
+        .expect("sh starts");
+        let _ = q.child.wait();
+        let seen = std::fs::read_to_string(&out).expect("the children wrote");
+        assert_eq!(seen, "2 ACTIVE\n2 ACTIVE\n1 PASSIVE\n");
+    }
+
+    #[test]
     fn a_child_is_ready_when_it_writes_its_address_and_stops_on_sigterm() {
         let dir = tempfile::tempdir().expect("temp dir");
         let addr = dir.path().join("addr");
         let script = format!("echo 127.0.0.1:7 > {}; exec sleep 30", addr.display());
-        let mut p =
-            spawn(Path::new("/bin/sh"), &sh(&script), "child", dir.path(), 1).expect("sh starts");
+        let mut p = spawn(
+            Path::new("/bin/sh"),
+            &sh(&script),
+            "child",
+            dir.path(),
+            Threads::passive(1),
+        )
+        .expect("sh starts");
         let got = wait_addr(&addr, &mut p, Duration::from_secs(20)).expect("ready");
         assert_eq!(got, "127.0.0.1:7");
         let status = stop(&mut p, Duration::from_secs(10)).expect("waited");
@@ -262,7 +344,7 @@ mod tests {
             &sh("echo boom >&2; exit 3"),
             "early",
             dir.path(),
-            1,
+            Threads::passive(1),
         )
         .expect("sh starts");
         let err = wait_addr(&addr, &mut p, Duration::from_secs(20)).expect_err("it exits");
@@ -285,7 +367,7 @@ mod tests {
             &sh("exec sleep 30"),
             "slow",
             dir.path(),
-            1,
+            Threads::passive(1),
         )
         .expect("sh starts");
         let err = wait_addr(&addr, &mut slow, Duration::from_millis(200)).expect_err("not ready");

@@ -242,6 +242,19 @@ fn the_2400k_runs_config_is_the_recipe_with_its_replay_checkpointed() {
     );
 }
 
+/// The 60-minute target's second arm (`configs/ablations/nav-sixty-nstep3.toml`) is the recipe
+/// with three-step returns, nothing else: an edit to the recipe alone fails here.
+#[test]
+fn the_sixty_minute_n_step_arm_is_the_recipe_with_three_step_returns() {
+    let (recipe, mut arm) = the_recipe_and("configs/ablations/nav-sixty-nstep3.toml");
+    assert_eq!((recipe.agent.n_step, arm.agent.n_step), (1, 3));
+    arm.agent.n_step = recipe.agent.n_step;
+    assert_eq!(
+        arm, recipe,
+        "nav-sixty-nstep3.toml differs from nav.toml beyond agent.n_step"
+    );
+}
+
 /// Round 18's half updates (`configs/ablations/nav-budget-2400k-utd0125.toml`) are the 2.4M
 /// ablation with half its update ratio, the 1.2M recipe's update count, nothing else.
 #[test]
