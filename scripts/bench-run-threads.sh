@@ -11,12 +11,20 @@
 #
 #   ./scripts/bench-run-threads.sh               # 1 round of 200 s per setting, ~14 min
 #   ROUNDS=2 SECONDS_PER=300 ./scripts/bench-run-threads.sh
+#   ROUNDS=3 SETTINGS="1:passive 2:passive" ./scripts/bench-run-threads.sh   # two settings only
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bin="${ACRNAV_BIN:-./target/release/acrnav}"
 rounds="${ROUNDS:-1}" seconds="${SECONDS_PER:-200}"
-settings=("1 passive" "2 passive" "2 active" "1 active")
+# THREADS:WAIT pairs; "1:passive" (what ran before the setting existed) is the reference of every ratio.
+read -r -a pairs <<<"${SETTINGS:-1:passive 2:passive 2:active 1:active}"
+settings=()
+for p in "${pairs[@]}"; do
+  [[ "$p" =~ ^[1-9][0-9]*:(passive|active)$ ]] || { echo "SETTINGS: bad pair '$p' (want THREADS:passive|active)" >&2; exit 2; }
+  settings+=("${p/:/ }")
+done
+[[ " ${pairs[*]} " == *" 1:passive "* ]] || { echo "SETTINGS must include 1:passive, the reference" >&2; exit 2; }
 [ -x "$bin" ] || { echo "$bin not found: cargo build --release --workspace --bins" >&2; exit 2; }
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
@@ -61,13 +69,13 @@ out.write(f"Command: `./scripts/bench-run-threads.sh` ({rounds} round(s) of {sec
 out.write(f"Machine: {cpu}, {os.cpu_count()} cores, otherwise idle. Rates over each run after its first "
           f"{FROM:.0f} s (the replay's warm-up), from its metrics.jsonl.\n\n")
 out.write("| learner threads | learner OMP_WAIT_POLICY | learner updates/s (median) | range over rounds | env steps/s | "
-          "against 1 thread, passive (median of the per-round ratios) |\n|---|---|---|---|---|---|\n")
+          "against 1 thread, passive (median of the per-round ratios) | per-round ratios |\n|---|---|---|---|---|---|---|\n")
 for t, w in settings:
     u = [get(r, t, w, "updates_per_s") for r in range(1, rounds + 1)]
     e = [get(r, t, w, "env_steps_per_s") for r in range(1, rounds + 1)]
     q = [get(r, t, w, "updates_per_s") / get(r, "1", "passive", "updates_per_s") for r in range(1, rounds + 1)]
     out.write(f"| {t} | {w.upper()} | {statistics.median(u):.1f} | {min(u):.1f}-{max(u):.1f} | "
-              f"{statistics.median(e):.0f} | **{statistics.median(q):.2f}x** |\n")
+              f"{statistics.median(e):.0f} | **{statistics.median(q):.2f}x** | {', '.join(f'{x:.2f}' for x in q)} |\n")
 out.write("\nThe update alone, timed outside the run: `results/learner-threads.md`. Raw: `results/run-threads.json`.\n")
 PY
 cat results/run-threads.md
