@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The learner's libtorch pool inside the real distributed run (issue 11, item 3: "the real run
-# gets the speed"): `acrnav run --config configs/nav.toml` (what ./scripts/main.sh runs:
-# replay-server, learner, 2 shm actor-workers) for a few minutes per setting of
+# gets the speed"): `acrnav run --config configs/nav.toml` (the recipe in ./scripts/main.sh's
+# processes: replay-server, learner, 2 shm actor-workers) for a few minutes per setting of
 # `--learner-threads` and `--learner-omp-wait`, the settings alternating in each round, and the
 # learner's updates per second over the part of each run after its first minute (the replay's
 # warm-up and the first updates) -> results/run-threads.md and .json. Complements

@@ -242,41 +242,41 @@ fn the_2400k_runs_config_is_the_recipe_with_its_replay_checkpointed() {
     );
 }
 
-/// The 60-minute target's arms beside the recipe (`configs/ablations/nav-sixty-nstep3.toml`:
-/// three-step returns; `nav-sixty-utd0125.toml`: half the update ratio, round 18's recipe) are the
-/// recipe with one field changed each, nothing else: an edit to the recipe alone fails here.
+/// The 60-minute target's second arm (`configs/ablations/nav-sixty-nstep3.toml`) is the recipe
+/// with three-step returns, nothing else: an edit to the recipe alone fails here.
 #[test]
-fn the_sixty_minute_arms_are_the_recipe_with_one_field_changed() {
-    let cases: [(&str, Field, f64, f64); 2] = [
-        (
-            "nav-sixty-nstep3.toml",
-            (
-                "agent.n_step",
-                |c| c.agent.n_step as f64,
-                |c, v| c.agent.n_step = v as usize,
-            ),
-            1.0,
-            3.0,
-        ),
-        (
-            "nav-sixty-utd0125.toml",
-            (
-                "train.updates_per_step",
-                |c| c.train.updates_per_step,
-                |c, v| c.train.updates_per_step = v,
-            ),
-            0.25,
-            0.125,
-        ),
-    ];
-    let (_, recipe) = the_recipe_and("configs/nav.toml");
-    for (arm, (field, get, put), base, value) in cases {
-        let (_, mut other) = the_recipe_and(&format!("configs/ablations/{arm}"));
-        assert_eq!(get(&recipe), base, "{field} in the recipe");
-        assert_eq!(get(&other), value, "{field} in {arm}");
-        put(&mut other, base);
-        assert_eq!(other, recipe, "{arm} differs from nav.toml beyond {field}");
-    }
+fn the_sixty_minute_n_step_arm_is_the_recipe_with_three_step_returns() {
+    let (recipe, mut arm) = the_recipe_and("configs/ablations/nav-sixty-nstep3.toml");
+    assert_eq!((recipe.agent.n_step, arm.agent.n_step), (1, 3));
+    arm.agent.n_step = recipe.agent.n_step;
+    assert_eq!(
+        arm, recipe,
+        "nav-sixty-nstep3.toml differs from nav.toml beyond agent.n_step"
+    );
+}
+
+/// `./scripts/main.sh`'s default (`configs/nav-hour.toml`, the 60-minute target's third arm) is
+/// the recipe at half its update ratio (round 18's recipe) with a 60-minute clock, nothing else:
+/// an edit to the recipe alone fails here.
+#[test]
+fn the_hours_recipe_is_the_recipe_at_half_its_update_ratio_with_a_60_minute_clock() {
+    let (recipe, mut hour) = the_recipe_and("configs/nav-hour.toml");
+    let (_, round_18) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
+    assert_eq!(hour.train.updates_per_step, round_18.train.updates_per_step);
+    assert_eq!(
+        hour.train.updates_per_step * 2.0,
+        recipe.train.updates_per_step
+    );
+    assert_eq!(
+        (recipe.train.max_minutes, hour.train.max_minutes),
+        (0.0, 60.0)
+    );
+    hour.train.updates_per_step = recipe.train.updates_per_step;
+    hour.train.max_minutes = recipe.train.max_minutes;
+    assert_eq!(
+        hour, recipe,
+        "nav-hour.toml differs from nav.toml beyond updates_per_step and max_minutes"
+    );
 }
 
 /// Round 18's half updates (`configs/ablations/nav-budget-2400k-utd0125.toml`) are the 2.4M
