@@ -162,14 +162,15 @@ fn transport_names_agree_between_flags_and_config() {
     assert!(err.contains("shm, grpc or auto"), "{err}");
 }
 
-/// Every training config committed under `configs/` (the recipe, the paper protocol, each
-/// ablation) parses and validates, and names training and evaluation scenarios that load: a
-/// typo in an ablation shows here, not an hour into a session's runs.
+/// Every training config committed under `configs/` (the recipe, the hour's recipe, the paper
+/// protocol, each ablation) parses and validates, and names training and evaluation scenarios
+/// that load: a typo in an ablation shows here, not an hour into a session's runs.
 #[test]
 fn every_committed_training_config_loads_with_its_scenario() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut paths = vec![
         root.join("configs/nav.toml"),
+        root.join("configs/nav-hour.toml"),
         root.join("configs/repro.toml"),
     ];
     let ablations = std::fs::read_dir(root.join("configs/ablations")).expect("configs/ablations");
