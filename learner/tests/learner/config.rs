@@ -243,16 +243,18 @@ fn the_2400k_runs_config_is_the_recipe_with_its_replay_checkpointed() {
     );
 }
 
-/// The 60-minute target's second arm (`configs/ablations/nav-sixty-nstep3.toml`) is the recipe
-/// with three-step returns, nothing else: an edit to the recipe alone fails here.
+/// Three-step returns in the hour (`configs/ablations/nav-sixty-nstep3.toml`) are the hour's
+/// recipe (`configs/nav-hour.toml`) with `agent.n_step` 3, nothing else: an edit to the hour's
+/// recipe alone fails here.
 #[test]
-fn the_sixty_minute_n_step_arm_is_the_recipe_with_three_step_returns() {
-    let (recipe, mut arm) = the_recipe_and("configs/ablations/nav-sixty-nstep3.toml");
-    assert_eq!((recipe.agent.n_step, arm.agent.n_step), (1, 3));
-    arm.agent.n_step = recipe.agent.n_step;
+fn the_sixty_minute_n_step_arm_is_the_hours_recipe_with_three_step_returns() {
+    let (_, hour) = the_recipe_and("configs/nav-hour.toml");
+    let (_, mut arm) = the_recipe_and("configs/ablations/nav-sixty-nstep3.toml");
+    assert_eq!((hour.agent.n_step, arm.agent.n_step), (1, 3));
+    arm.agent.n_step = hour.agent.n_step;
     assert_eq!(
-        arm, recipe,
-        "nav-sixty-nstep3.toml differs from nav.toml beyond agent.n_step"
+        arm, hour,
+        "nav-sixty-nstep3.toml differs from nav-hour.toml beyond agent.n_step"
     );
 }
 
