@@ -210,6 +210,12 @@ RUNS=(
   "ablations/tnoise01-s0 configs/ablations/nav-budget-2400k-utd0125-tnoise01.toml acr-td3 0 ACR-TD3 2400k-updates-0.125-target-noise-0.1"
   "ablations/tnoise01-s1 configs/ablations/nav-budget-2400k-utd0125-tnoise01.toml acr-td3 1 ACR-TD3 2400k-updates-0.125-target-noise-0.1"
   "ablations/tnoise01-s2 configs/ablations/nav-budget-2400k-utd0125-tnoise01.toml acr-td3 2 ACR-TD3 2400k-updates-0.125-target-noise-0.1"
+  # Next 1 after item 22 (results/navigation.md): the 2.4M recipe's updates on twice its data,
+  # 4.8M steps at 0.125 per step, 3 seeds, judged paired against ACR-TD3 at 2.4M; its rule is
+  # stated in the Rounds before its runs.
+  "ablations/budget-4800k-utd0125-s0 configs/ablations/nav-budget-4800k-utd0125.toml acr-td3 0 ACR-TD3 4800k-updates-0.125"
+  "ablations/budget-4800k-utd0125-s1 configs/ablations/nav-budget-4800k-utd0125.toml acr-td3 1 ACR-TD3 4800k-updates-0.125"
+  "ablations/budget-4800k-utd0125-s2 configs/ablations/nav-budget-4800k-utd0125.toml acr-td3 2 ACR-TD3 4800k-updates-0.125"
 )
 
 one() { # archive name, config, algo, seed, label...

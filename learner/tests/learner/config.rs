@@ -282,6 +282,23 @@ fn the_hours_recipe_is_the_recipe_at_half_its_update_ratio_with_a_60_minute_cloc
     );
 }
 
+/// Data at the recipe's updates (`configs/ablations/nav-budget-4800k-utd0125.toml`) is round 18's
+/// config at twice its steps: the 2.4M runs' update count on twice their data, nothing else.
+#[test]
+fn the_4800k_ablation_is_round_18_at_twice_its_steps_with_the_2400k_update_count() {
+    let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
+    let (_, half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
+    let (_, mut more) = the_recipe_and("configs/ablations/nav-budget-4800k-utd0125.toml");
+    let updates = |c: &TrainConfig| c.train.total_env_steps as f64 * c.train.updates_per_step;
+    assert_eq!(updates(&more), updates(&long));
+    assert_eq!(more.train.total_env_steps, 2 * half.train.total_env_steps);
+    more.train.total_env_steps = half.train.total_env_steps;
+    assert_eq!(
+        more, half,
+        "nav-budget-4800k-utd0125.toml differs from nav-budget-2400k-utd0125.toml beyond total_env_steps"
+    );
+}
+
 /// Round 18's half updates (`configs/ablations/nav-budget-2400k-utd0125.toml`) are the 2.4M
 /// ablation with half its update ratio, the 1.2M recipe's update count, nothing else.
 #[test]
