@@ -205,6 +205,11 @@ fn the_recipe_and(path: &str) -> (TrainConfig, TrainConfig) {
     (recipe, other)
 }
 
+/// The gradient updates a config's run makes, nominally: its steps times its update ratio.
+fn updates(c: &TrainConfig) -> f64 {
+    c.train.total_env_steps as f64 * c.train.updates_per_step
+}
+
 /// The recipe at 600k (`configs/ablations/nav-600k.toml`: what `results/runs/nav/` trained with
 /// and every 600k ablation is judged against) and at 1.2M (`configs/ablations/nav-1200k.toml`:
 /// what the `budget-1200k` runs, the headline of rounds 14-16, trained with) are the recipe
@@ -289,7 +294,6 @@ fn the_4800k_ablation_is_round_18_at_twice_its_steps_with_the_2400k_update_count
     let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
     let (_, half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
     let (_, mut more) = the_recipe_and("configs/ablations/nav-budget-4800k-utd0125.toml");
-    let updates = |c: &TrainConfig| c.train.total_env_steps as f64 * c.train.updates_per_step;
     assert_eq!(updates(&more), updates(&long));
     assert_eq!(more.train.total_env_steps, 2 * half.train.total_env_steps);
     more.train.total_env_steps = half.train.total_env_steps;
@@ -306,7 +310,6 @@ fn the_2400k_half_updates_ablation_is_the_2400k_one_at_half_its_update_ratio() {
     let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
     let (_, mut half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
     let (_, at_1200k) = the_recipe_and("configs/ablations/nav-1200k.toml");
-    let updates = |c: &TrainConfig| c.train.total_env_steps as f64 * c.train.updates_per_step;
     assert_eq!(updates(&half), updates(&at_1200k));
     assert_eq!(
         half.train.updates_per_step * 2.0,
