@@ -384,20 +384,20 @@ PY
     # The 60-minute target (`sixty`): Env1-3 of the timed distributed runs, and what each reached.
     if compgen -G "$r/sixty/*/eval/test/eval.json" > /dev/null; then
       "$bin" report --kind test --out results/sixty \
-        --note "The 60-minute target: acrnav run (./scripts/main.sh's distributed run, 2 shm actors) stopped after 60 minutes of wall clock on the otherwise idle 2-core machine (results/runs/sixty/*/run.json: config, seed, commit, CPU). Fixed sets of 500 episodes, eval seed 1000." \
+        --note "The 60-minute target: acrnav run (./scripts/main.sh's distributed run, 2 shm actors) stopped after 60 minutes of wall clock (a label's main.sh-120min: 120 minutes) on the otherwise idle 2-core machine (results/runs/sixty/*/run.json: config, seed, minutes, commit, CPU; results/sixty/budget.md). Fixed sets of 500 episodes, eval seed 1000." \
         $r/sixty/*/eval/test
       python3 - $r/sixty/*/ > results/sixty/budget.md <<'PY'
 import json, sys
-print("# The 60-minute runs: what each reached\n")
-print("| run | label | `acrnav run` flags | CPU | env steps | updates | env steps/s | updates/s |")
-print("|---|---|---|---|---|---|---|---|")
+print("# The timed runs: what each reached\n")
+print("| run | label | minutes | `acrnav run` flags | CPU | env steps | updates | env steps/s | updates/s |")
+print("|---|---|---|---|---|---|---|---|---|")
 for d in sys.argv[1:]:
     run = json.load(open(f"{d}/run.json"))
     label = json.load(open(f"{d}/eval/test/eval.json"))["label"]
     last = [r for r in map(json.loads, open(f"{d}/metrics.jsonl")) if r.get("kind") == "train"][-1]
     wall = last["wall_s"]
     flags = run.get("run_flags") or "(main.sh's defaults)"
-    print(f"| {run['name']} | {label} | {flags} | {run['cpu']} | {last['env_steps']:.0f} | {last['updates']:.0f} "
+    print(f"| {run['name']} | {label} | {run['minutes']} | {flags} | {run['cpu']} | {last['env_steps']:.0f} | {last['updates']:.0f} "
           f"| {last['env_steps'] / wall:.0f} | {last['updates'] / wall:.1f} |")
 print("\nFrom each run's last progress line (metrics.jsonl). Made by: `./scripts/nav-experiments.sh tables`")
 PY

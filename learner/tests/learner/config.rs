@@ -263,6 +263,25 @@ fn the_sixty_minute_n_step_arm_is_the_hours_recipe_with_three_step_returns() {
     );
 }
 
+/// Two hours of the hour's recipe (`configs/ablations/nav-sixty-4800k.toml`) are
+/// `configs/nav-hour.toml` with twice its steps and twice its clock, nothing else: the 2.4M
+/// recipe's update count on twice its data.
+#[test]
+fn the_two_hour_arm_is_the_hours_recipe_at_twice_its_steps_and_clock() {
+    let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
+    let (_, hour) = the_recipe_and("configs/nav-hour.toml");
+    let (_, mut two) = the_recipe_and("configs/ablations/nav-sixty-4800k.toml");
+    assert_eq!(updates(&two), updates(&long));
+    assert_eq!(two.train.total_env_steps, 2 * hour.train.total_env_steps);
+    assert_eq!(two.train.max_minutes, 2.0 * hour.train.max_minutes);
+    two.train.total_env_steps = hour.train.total_env_steps;
+    two.train.max_minutes = hour.train.max_minutes;
+    assert_eq!(
+        two, hour,
+        "nav-sixty-4800k.toml differs from nav-hour.toml beyond total_env_steps and max_minutes"
+    );
+}
+
 /// `./scripts/main.sh`'s default (`configs/nav-hour.toml`, the 60-minute target's third arm) is
 /// the recipe at half its update ratio (round 18's recipe) with a 60-minute clock, nothing else:
 /// an edit to the recipe alone fails here.
