@@ -301,11 +301,12 @@ PY
     read -r -a flags <<<"${ACRNAV_RUN_FLAGS:-}"
     "$bin" run --config "$config" --seed "$seed" --minutes "$minutes" --eval-episodes 0 \
       ${flags[@]+"${flags[@]}"} --out "$dir"
-    # The machine's cores (nproc --all), not this process's affinity.
+    # The machine's cores (nproc --all), not this process's affinity; the CPU's family and model,
+    # since one model string ("AMD EPYC") has named two generations here (navigation.md, item 23).
     printf '{"name":"sixty/%s","config":"%s","algo":"%s","seed":%s,"minutes":%s,"run_flags":"%s","commit":"%s","cpu":"%s"}\n' \
       "$name" "$config" "$(sed -n 's/^algo = "\(.*\)"$/\1/p' "$dir/config.toml")" "$seed" "$minutes" \
       "${flags[*]+"${flags[*]}"}" "$(cat "$dir/commit-at-launch")" \
-      "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc --all) cores" > "$dir/run.json"
+      "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//') (family $(grep -m1 'cpu family' /proc/cpuinfo | cut -d: -f2 | tr -d ' '), model $(grep -m1 '^model\s' /proc/cpuinfo | cut -d: -f2 | tr -d ' ')), $(nproc --all) cores" > "$dir/run.json"
     evaluate "$dir" "$label"
     archive "$dir" "results/runs/sixty/$name"
     "$0" tables --skip-goalscale
