@@ -306,7 +306,7 @@ PY
     printf '{"name":"sixty/%s","config":"%s","algo":"%s","seed":%s,"minutes":%s,"run_flags":"%s","commit":"%s","cpu":"%s"}\n' \
       "$name" "$config" "$(sed -n 's/^algo = "\(.*\)"$/\1/p' "$dir/config.toml")" "$seed" "$minutes" \
       "${flags[*]+"${flags[*]}"}" "$(cat "$dir/commit-at-launch")" \
-      "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//') (family $(grep -m1 'cpu family' /proc/cpuinfo | cut -d: -f2 | tr -d ' '), model $(grep -m1 '^model\s' /proc/cpuinfo | cut -d: -f2 | tr -d ' ')), $(nproc --all) cores" > "$dir/run.json"
+      "$(awk -F': *' '/^model name/ && !n {n=$2} /^cpu family/ && !f {f=$2} /^model[ \t]*:/ && !m {m=$2} END {printf "%s (family %s, model %s)", n, f, m}' /proc/cpuinfo), $(nproc --all) cores" > "$dir/run.json"
     evaluate "$dir" "$label"
     archive "$dir" "results/runs/sixty/$name"
     "$0" tables --skip-goalscale
