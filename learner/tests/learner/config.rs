@@ -210,6 +210,22 @@ fn updates(c: &TrainConfig) -> f64 {
     c.train.total_env_steps as f64 * c.train.updates_per_step
 }
 
+/// A 4.8M-step arm at `path`: twice `base`'s steps at the 2.4M runs' update count (the recipe's
+/// 600K updates on twice its data), returned with its steps set back to `base`'s so that the
+/// caller compares the rest.
+fn at_twice_the_steps_with_the_2400k_updates(base: &TrainConfig, path: &str) -> TrainConfig {
+    let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
+    let (_, mut arm) = the_recipe_and(path);
+    assert_eq!(updates(&arm), updates(&long), "{path}");
+    assert_eq!(
+        arm.train.total_env_steps,
+        2 * base.train.total_env_steps,
+        "{path}"
+    );
+    arm.train.total_env_steps = base.train.total_env_steps;
+    arm
+}
+
 /// The recipe at 600k (`configs/ablations/nav-600k.toml`: what `results/runs/nav/` trained with
 /// and every 600k ablation is judged against) and at 1.2M (`configs/ablations/nav-1200k.toml`:
 /// what the `budget-1200k` runs, the headline of rounds 14-16, trained with) are the recipe
@@ -268,13 +284,10 @@ fn the_sixty_minute_n_step_arm_is_the_hours_recipe_with_three_step_returns() {
 /// recipe's update count on twice its data.
 #[test]
 fn the_two_hour_arm_is_the_hours_recipe_at_twice_its_steps_and_clock() {
-    let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
     let (_, hour) = the_recipe_and("configs/nav-hour.toml");
-    let (_, mut two) = the_recipe_and("configs/ablations/nav-sixty-4800k.toml");
-    assert_eq!(updates(&two), updates(&long));
-    assert_eq!(two.train.total_env_steps, 2 * hour.train.total_env_steps);
+    let mut two =
+        at_twice_the_steps_with_the_2400k_updates(&hour, "configs/ablations/nav-sixty-4800k.toml");
     assert_eq!(two.train.max_minutes, 2.0 * hour.train.max_minutes);
-    two.train.total_env_steps = hour.train.total_env_steps;
     two.train.max_minutes = hour.train.max_minutes;
     assert_eq!(
         two, hour,
@@ -310,12 +323,11 @@ fn the_hours_recipe_is_the_recipe_at_half_its_update_ratio_with_a_60_minute_cloc
 /// config at twice its steps: the 2.4M runs' update count on twice their data, nothing else.
 #[test]
 fn the_4800k_ablation_is_round_18_at_twice_its_steps_with_the_2400k_update_count() {
-    let (_, long) = the_recipe_and("configs/ablations/nav-budget-2400k.toml");
     let (_, half) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
-    let (_, mut more) = the_recipe_and("configs/ablations/nav-budget-4800k-utd0125.toml");
-    assert_eq!(updates(&more), updates(&long));
-    assert_eq!(more.train.total_env_steps, 2 * half.train.total_env_steps);
-    more.train.total_env_steps = half.train.total_env_steps;
+    let more = at_twice_the_steps_with_the_2400k_updates(
+        &half,
+        "configs/ablations/nav-budget-4800k-utd0125.toml",
+    );
     assert_eq!(
         more, half,
         "nav-budget-4800k-utd0125.toml differs from nav-budget-2400k-utd0125.toml beyond total_env_steps"
