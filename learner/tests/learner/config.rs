@@ -1,6 +1,7 @@
 //! Training configuration from TOML: unknown keys and out-of-range values are refused with the
 //! key named, and the defaults are the paper's Table 1.
 
+use acrnav_learner::config::MatmulPrecision;
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Algo, LearnerError};
 
@@ -74,7 +75,6 @@ fn out_of_range_values_name_their_field() {
 
 #[test]
 fn matmul_precision_reads_f32_and_bf16_and_refuses_others() {
-    use acrnav_learner::config::MatmulPrecision;
     let default = parse("algo = \"acr-td3\"\n").expect("defaults");
     assert_eq!(
         default.agent.matmul,
@@ -264,19 +264,39 @@ fn the_2400k_runs_config_is_the_recipe_with_its_replay_checkpointed() {
     );
 }
 
-/// Three-step returns in the hour (`configs/ablations/nav-sixty-nstep3.toml`) are the hour's
-/// recipe (`configs/nav-hour.toml`) with `agent.n_step` 3, nothing else: an edit to the hour's
-/// recipe alone fails here.
+/// The hour's one-field arms are the hour's recipe (`configs/nav-hour.toml`) with that field
+/// changed, nothing else: three-step returns (`configs/ablations/nav-sixty-nstep3.toml`,
+/// `agent.n_step` 3) and bf16 matrix products (`configs/ablations/nav-sixty-bf16.toml`,
+/// `agent.matmul` bf16). An edit to the hour's recipe alone fails here.
 #[test]
-fn the_sixty_minute_n_step_arm_is_the_hours_recipe_with_three_step_returns() {
+fn the_hours_one_field_arms_are_the_hours_recipe_with_that_field_changed() {
+    // Each case checks the hour's and the arm's value of its field and puts the hour's back.
+    type PutBack = fn(&TrainConfig, &mut TrainConfig) -> bool;
+    let cases: [(&str, &str, PutBack); 2] = [
+        ("nav-sixty-nstep3.toml", "agent.n_step", |hour, arm| {
+            let as_stated = (hour.agent.n_step, arm.agent.n_step) == (1, 3);
+            arm.agent.n_step = hour.agent.n_step;
+            as_stated
+        }),
+        ("nav-sixty-bf16.toml", "agent.matmul", |hour, arm| {
+            let as_stated = (hour.agent.matmul, arm.agent.matmul)
+                == (MatmulPrecision::F32, MatmulPrecision::Bf16);
+            arm.agent.matmul = hour.agent.matmul;
+            as_stated
+        }),
+    ];
     let (_, hour) = the_recipe_and("configs/nav-hour.toml");
-    let (_, mut arm) = the_recipe_and("configs/ablations/nav-sixty-nstep3.toml");
-    assert_eq!((hour.agent.n_step, arm.agent.n_step), (1, 3));
-    arm.agent.n_step = hour.agent.n_step;
-    assert_eq!(
-        arm, hour,
-        "nav-sixty-nstep3.toml differs from nav-hour.toml beyond agent.n_step"
-    );
+    for (file, field, put_back) in cases {
+        let (_, mut arm) = the_recipe_and(&format!("configs/ablations/{file}"));
+        assert!(
+            put_back(&hour, &mut arm),
+            "{file}: {field} is not as stated"
+        );
+        assert_eq!(
+            arm, hour,
+            "{file} differs from nav-hour.toml beyond {field}"
+        );
+    }
 }
 
 /// Two hours of the hour's recipe (`configs/ablations/nav-sixty-4800k.toml`) are
