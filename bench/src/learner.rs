@@ -381,11 +381,13 @@ fn median(xs: &mut [f64]) -> f64 {
 
 const RUST: &str = "Rust + tch (acrnav)";
 
-/// Our implementation's name at precision `p`: [`RUST`] for fp32, as in earlier reports.
+/// Our implementation's name at precision `p`: [`RUST`] for fp32, as in earlier reports; `auto`
+/// is named with what it resolved to on this CPU.
 fn rust_name(p: MatmulPrecision) -> String {
     match p {
         MatmulPrecision::F32 => RUST.to_owned(),
         MatmulPrecision::Bf16 => format!("{RUST}, {}", p.name()),
+        MatmulPrecision::Auto => format!("{RUST}, {} ({})", p.name(), p.resolved().name()),
     }
 }
 

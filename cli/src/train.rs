@@ -133,12 +133,13 @@ pub fn run(args: &TrainArgs) -> Result<Ended> {
     );
     bar.set_position(trainer.env_steps());
     eprintln!(
-        "training {} on `{}` ({} envs, {} env steps, {} min budget) into {}",
+        "training {} on `{}` ({} envs, {} env steps, {} min budget, {} products) into {}",
         trainer.config().algo.display(),
         trainer.config().scenario,
         trainer.config().train.num_envs,
         total,
         trainer.config().train.max_minutes,
+        trainer.config().agent.matmul.resolved().name(),
         dir.display()
     );
     let metrics = dir.join("metrics.jsonl");

@@ -178,7 +178,12 @@ pub async fn run(
         },
     )
     .await?;
-    info!(addr = %serving.addr(), algo = cfg.algo.name(), "learner serving");
+    info!(
+        addr = %serving.addr(),
+        algo = cfg.algo.name(),
+        matmul = cfg.agent.matmul.resolved().name(),
+        "learner serving"
+    );
 
     let prefetch = cfg.distributed.prefetch as usize;
     let (batch_tx, batch_rx) = std::sync::mpsc::sync_channel::<SampledBatch>(prefetch);

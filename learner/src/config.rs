@@ -92,7 +92,9 @@ pub enum ObstacleForm {
 /// stays fp32: a bf16 Q value carries 8 significant bits (steps of 0.125 at Q = 20 under reward
 /// scale 0.01), as coarse as one step's reward, which would put quantisation noise into every TD
 /// target. Acting and evaluation always run fp32. On CPUs without bf16 instructions (AVX512-BF16
-/// or AMX) libtorch emulates bf16 and it is slower than fp32, hence the fp32 default.
+/// or AMX) libtorch emulates bf16 and it is slower than fp32, hence the fp32 default; `auto`
+/// picks bf16 where the CPU has them and fp32 elsewhere ([`MatmulPrecision::resolved`]), for a
+/// config that runs on both kinds of machine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MatmulPrecision {
@@ -100,6 +102,8 @@ pub enum MatmulPrecision {
     F32,
     /// bfloat16 products in the hidden layers, fp32 master weights and output layers.
     Bf16,
+    /// `bf16` on a CPU with AVX512-BF16, `f32` elsewhere.
+    Auto,
 }
 
 impl MatmulPrecision {
@@ -108,17 +112,45 @@ impl MatmulPrecision {
         match self {
             MatmulPrecision::F32 => "f32",
             MatmulPrecision::Bf16 => "bf16",
+            MatmulPrecision::Auto => "auto",
         }
+    }
+
+    /// The precision the products run at on this CPU: `auto` is `bf16` where the CPU has
+    /// AVX512-BF16 (every CPU with AMX-BF16 has it too, and oneDNN uses either), `f32` elsewhere;
+    /// the other two are themselves. Never `Auto`.
+    pub fn resolved(self) -> Self {
+        match self {
+            MatmulPrecision::Auto if cpu_has_bf16() => MatmulPrecision::Bf16,
+            MatmulPrecision::Auto => MatmulPrecision::F32,
+            p => p,
+        }
+    }
+}
+
+/// Whether this CPU has bf16 dot-product instructions (AVX512-BF16).
+fn cpu_has_bf16() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512bf16")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
 impl std::str::FromStr for MatmulPrecision {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        [MatmulPrecision::F32, MatmulPrecision::Bf16]
-            .into_iter()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| format!("unknown matmul precision `{s}`; expected f32 or bf16"))
+        [
+            MatmulPrecision::F32,
+            MatmulPrecision::Bf16,
+            MatmulPrecision::Auto,
+        ]
+        .into_iter()
+        .find(|p| p.name() == s)
+        .ok_or_else(|| format!("unknown matmul precision `{s}`; expected f32, bf16 or auto"))
     }
 }
 

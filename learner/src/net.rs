@@ -16,11 +16,12 @@ use tch::{Device, Kind, Tensor};
 
 use crate::config::MatmulPrecision;
 
-/// The tensor kind of a precision's products.
+/// The tensor kind of a precision's products on this CPU.
 fn compute_kind(p: MatmulPrecision) -> Kind {
-    match p {
-        MatmulPrecision::F32 => Kind::Float,
-        MatmulPrecision::Bf16 => Kind::BFloat16,
+    if p.resolved() == MatmulPrecision::Bf16 {
+        Kind::BFloat16
+    } else {
+        Kind::Float
     }
 }
 

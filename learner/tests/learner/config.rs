@@ -92,6 +92,36 @@ fn matmul_precision_reads_f32_and_bf16_and_refuses_others() {
     );
 }
 
+/// `auto` resolves to this CPU's precision: bf16 where the kernel lists `avx512_bf16` among the
+/// CPU's flags, fp32 where it does not; `f32` and `bf16` are themselves on every CPU.
+#[test]
+fn matmul_auto_resolves_to_what_this_cpu_has() {
+    let auto = parse("algo = \"acr-td3\"\n[agent]\nmatmul = \"auto\"\n").expect("auto");
+    assert_eq!(auto.agent.matmul, MatmulPrecision::Auto);
+    assert_eq!("auto".parse::<MatmulPrecision>(), Ok(MatmulPrecision::Auto));
+    for p in [MatmulPrecision::F32, MatmulPrecision::Bf16] {
+        assert_eq!(p.resolved(), p);
+    }
+    let Ok(cpuinfo) = std::fs::read_to_string("/proc/cpuinfo") else {
+        // Not Linux: nothing to check the detection against.
+        return;
+    };
+    let has_bf16 = cpuinfo
+        .lines()
+        .filter(|l| l.starts_with("flags"))
+        .any(|l| l.split_whitespace().any(|f| f == "avx512_bf16"));
+    let expected = if has_bf16 {
+        MatmulPrecision::Bf16
+    } else {
+        MatmulPrecision::F32
+    };
+    assert_eq!(
+        MatmulPrecision::Auto.resolved(),
+        expected,
+        "auto against /proc/cpuinfo's flags (avx512_bf16 listed: {has_bf16})"
+    );
+}
+
 #[test]
 fn an_unknown_algorithm_is_refused() {
     let msg = parse("algo = \"ppo\"\n").expect_err("ppo").to_string();

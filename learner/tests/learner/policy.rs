@@ -73,6 +73,22 @@ fn an_exported_policy_acts_exactly_as_the_agent() {
     }
 }
 
+/// `agent.matmul = "auto"` learns exactly as the precision it resolves to on this CPU (bf16 with
+/// AVX512-BF16, fp32 without), the same four updates from the same seed.
+#[test]
+fn auto_precision_learns_as_the_precision_it_resolves_to() {
+    let resolved = MatmulPrecision::Auto.resolved();
+    let mut auto = trained_at(Algo::AcrTd3, 42, MatmulPrecision::Auto);
+    let mut same = trained_at(Algo::AcrTd3, 42, resolved);
+    let obs = random_obs(&mut ChaCha8Rng::seed_from_u64(43), 7);
+    assert_eq!(
+        auto.act(&obs, false).expect("auto acts"),
+        same.act(&obs, false).expect("resolved acts"),
+        "auto and {} trained apart",
+        resolved.name()
+    );
+}
+
 fn assert_refused(path: &Path, expect: &str) {
     match load(path) {
         Ok(_) => panic!("{} loaded as a policy", path.display()),
