@@ -23,6 +23,55 @@ use crate::versions::Versions;
 /// The update thread's metrics, one JSON line per log interval, in the run directory.
 const METRICS_FILE: &str = "learner-metrics.jsonl";
 
+/// Where the update thread's wall time went over one metrics line's interval (written as `*_s`
+/// seconds beside `window_s`, the interval itself): waiting for the sampler's next batch, turning
+/// it into tensors, the update, publishing the policy, checkpointing. What the five leave of
+/// `window_s` is the loop's own upkeep (metrics, shared-memory connections). So a run's
+/// updates/s is explained from its log: a learner that waits is paced by its batches, one that
+/// does not is paced by its own thread. An interval without updates writes no line.
+#[derive(Debug, Default)]
+struct Phases {
+    started: Option<Instant>,
+    waiting: Duration,
+    tensors: Duration,
+    update: Duration,
+    publish: Duration,
+    checkpoint: Duration,
+}
+
+impl Phases {
+    /// Runs `f`, adding its wall time to the phase `pick` chooses.
+    fn time<T>(&mut self, pick: fn(&mut Self) -> &mut Duration, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        *pick(self) += t.elapsed();
+        out
+    }
+
+    /// The interval's fields for the metrics line; the next interval starts now.
+    fn take(&mut self) -> [(&'static str, f64); 6] {
+        let now = Instant::now();
+        let window = self.started.map_or(Duration::ZERO, |t| now - t);
+        let p = std::mem::replace(
+            self,
+            Self {
+                started: Some(now),
+                ..Self::default()
+            },
+        );
+        debug_assert!(p.waiting + p.tensors + p.update + p.publish + p.checkpoint <= window);
+        [
+            ("window_s", window),
+            ("waiting_s", p.waiting),
+            ("tensors_s", p.tensors),
+            ("update_s", p.update),
+            ("publish_s", p.publish),
+            ("checkpoint_s", p.checkpoint),
+        ]
+        .map(|(k, d)| (k, d.as_secs_f64()))
+    }
+}
+
 /// The update thread's state; [`TrainThread::run`] is its body, until `stop`, `max_updates` or
 /// the sampler's end, always finishing with a publish and a checkpoint.
 pub(crate) struct TrainThread {
@@ -67,6 +116,10 @@ impl TrainThread {
         let mut last_log = Instant::now();
         let mut window: Vec<UpdateStats> = Vec::new();
         let mut last_conn = Instant::now();
+        let mut phases = Phases {
+            started: Some(Instant::now()),
+            ..Phases::default()
+        };
         loop {
             if self.stop.is_cancelled() {
                 break;
@@ -82,14 +135,17 @@ impl TrainThread {
                 let _ = p.update_connections();
             }
             let waited = Instant::now();
-            let b = match self.batches.recv_timeout(Duration::from_millis(100)) {
+            let received = self.batches.recv_timeout(Duration::from_millis(100));
+            let waited = waited.elapsed();
+            phases.waiting += waited;
+            let b = match received {
                 Ok(b) => b,
                 Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
                 Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
             };
             self.shared
                 .waiting_ns
-                .fetch_add(waited.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                .fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
             if b.obs_dim as usize != self.obs_dim || b.act_dim != ACT_DIM {
                 self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
                 warn!(
@@ -99,14 +155,20 @@ impl TrainThread {
                 );
                 continue;
             }
-            let batch = match TensorBatch::from_slices(
-                &b.obs,
-                &b.actions,
-                &b.rewards,
-                &b.next_obs,
-                &b.terminated,
-                self.obs_dim,
-            ) {
+            let batch = phases.time(
+                |p| &mut p.tensors,
+                || {
+                    TensorBatch::from_slices(
+                        &b.obs,
+                        &b.actions,
+                        &b.rewards,
+                        &b.next_obs,
+                        &b.terminated,
+                        self.obs_dim,
+                    )
+                },
+            );
+            let batch = match batch {
                 Ok(t) => t,
                 Err(e) => {
                     self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
@@ -115,12 +177,12 @@ impl TrainThread {
                 }
             };
             self.shared.batches.fetch_add(1, Ordering::Relaxed);
-            let stats = self.agent.update(&batch);
+            let stats = phases.time(|p| &mut p.update, || self.agent.update(&batch));
             let updates = self.shared.updates.fetch_add(1, Ordering::Relaxed) + 1;
             self.record(&stats);
             window.push(stats);
             if updates.is_multiple_of(self.cfg.distributed.publish_every) {
-                match self.publish(shm.as_ref()) {
+                match phases.time(|p| &mut p.publish, || self.publish(shm.as_ref())) {
                     // The version reservation could not be written (disk full): as with a failed
                     // checkpoint, training goes on and the actors keep the last version; the
                     // next publish tries again. Counted with the checkpoint failures.
@@ -135,13 +197,13 @@ impl TrainThread {
             }
             if last_log.elapsed() >= Duration::from_secs(5) {
                 last_log = Instant::now();
-                self.log(&mut metrics, &window)?;
+                self.log(&mut metrics, &window, phases.take())?;
                 window.clear();
             }
             if !self.checkpoint_every.is_zero() && last_ck.elapsed() >= self.checkpoint_every {
                 last_ck = Instant::now();
                 // Training goes on; the previous checkpoint stays in place.
-                if let Err(e) = self.checkpoint() {
+                if let Err(e) = phases.time(|p| &mut p.checkpoint, || self.checkpoint()) {
                     self.shared
                         .checkpoint_failures
                         .fetch_add(1, Ordering::Relaxed);
@@ -152,6 +214,8 @@ impl TrainThread {
                 }
             }
         }
+        // The last interval's line, however short, so the log covers every update.
+        self.log(&mut metrics, &window, phases.take())?;
         if self.shared.updates.load(Ordering::Relaxed) > 0 {
             self.publish(shm.as_ref())?;
         }
@@ -201,6 +265,7 @@ impl TrainThread {
         &self,
         out: &mut std::fs::File,
         window: &[UpdateStats],
+        phases: [(&'static str, f64); 6],
     ) -> Result<(), LearnerServiceError> {
         use std::io::Write as _;
         if window.is_empty() {
@@ -210,7 +275,7 @@ impl TrainThread {
             let v: Vec<f64> = window.iter().filter_map(f).collect();
             (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
         };
-        let line = serde_json::json!({
+        let mut line = serde_json::json!({
             "updates": self.shared.updates.load(Ordering::Relaxed),
             "policy_version": self.shared.version.load(Ordering::Relaxed),
             "replay_inserted": self.shared.replay_inserted.load(Ordering::Relaxed),
@@ -222,6 +287,9 @@ impl TrainThread {
             "acr_boundary": mean(&|s| s.acr_boundary),
             "alpha": mean(&|s| s.alpha),
         });
+        for (k, v) in phases {
+            line[k] = v.into();
+        }
         writeln!(out, "{line}").map_err(|source| LearnerServiceError::Io {
             what: "writing",
             path: self.out.join(METRICS_FILE),

@@ -182,6 +182,33 @@ async fn replay_learner_and_actor_train_in_one_process() {
         out.join("policy.safetensors").exists(),
         "the exported policy"
     );
+    // Every metrics line says where the update thread's time went; the last one, written at the
+    // stop, counts every update.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("learner-metrics.jsonl"))
+        .expect("the learner's metrics")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    let last = lines.last().expect("at least the stop's line");
+    assert_eq!(last["updates"].as_u64(), Some(state.updates), "{last}");
+    for l in &lines {
+        let secs = |k: &str| l[k].as_f64().unwrap_or_else(|| panic!("{k} in {l}"));
+        let phases: f64 = [
+            "waiting_s",
+            "tensors_s",
+            "update_s",
+            "publish_s",
+            "checkpoint_s",
+        ]
+        .iter()
+        .map(|k| secs(k))
+        .sum();
+        assert!(secs("update_s") > 0.0, "{l}");
+        assert!(
+            phases <= secs("window_s"),
+            "the phases lie inside the interval: {l}"
+        );
+    }
 
     let s = stats(&actor_addr).await.expect("the actor's monitoring");
     assert!(
