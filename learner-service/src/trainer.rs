@@ -29,9 +29,9 @@ const METRICS_FILE: &str = "learner-metrics.jsonl";
 /// `window_s` is the loop's own upkeep (metrics, shared-memory connections). So a run's
 /// updates/s is explained from its log: a learner that waits is paced by its batches, one that
 /// does not is paced by its own thread. An interval without updates writes no line.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Phases {
-    started: Option<Instant>,
+    started: Instant,
     waiting: Duration,
     tensors: Duration,
     update: Duration,
@@ -40,6 +40,18 @@ struct Phases {
 }
 
 impl Phases {
+    /// An interval starting now, nothing in it yet.
+    fn new() -> Self {
+        Self {
+            started: Instant::now(),
+            waiting: Duration::ZERO,
+            tensors: Duration::ZERO,
+            update: Duration::ZERO,
+            publish: Duration::ZERO,
+            checkpoint: Duration::ZERO,
+        }
+    }
+
     /// Runs `f`, adding its wall time to the phase `pick` chooses.
     fn time<T>(&mut self, pick: fn(&mut Self) -> &mut Duration, f: impl FnOnce() -> T) -> T {
         let t = Instant::now();
@@ -50,15 +62,8 @@ impl Phases {
 
     /// The interval's fields for the metrics line; the next interval starts now.
     fn take(&mut self) -> [(&'static str, f64); 6] {
-        let now = Instant::now();
-        let window = self.started.map_or(Duration::ZERO, |t| now - t);
-        let p = std::mem::replace(
-            self,
-            Self {
-                started: Some(now),
-                ..Self::default()
-            },
-        );
+        let p = std::mem::replace(self, Self::new());
+        let window = self.started - p.started;
         debug_assert!(p.waiting + p.tensors + p.update + p.publish + p.checkpoint <= window);
         [
             ("window_s", window),
@@ -116,10 +121,7 @@ impl TrainThread {
         let mut last_log = Instant::now();
         let mut window: Vec<UpdateStats> = Vec::new();
         let mut last_conn = Instant::now();
-        let mut phases = Phases {
-            started: Some(Instant::now()),
-            ..Phases::default()
-        };
+        let mut phases = Phases::new();
         loop {
             if self.stop.is_cancelled() {
                 break;
@@ -136,16 +138,18 @@ impl TrainThread {
             }
             let waited = Instant::now();
             let received = self.batches.recv_timeout(Duration::from_millis(100));
+            // One measurement for both: a wait that timed out is waiting too (before, the
+            // monitoring's `waiting_for_batches_s` left those out).
             let waited = waited.elapsed();
             phases.waiting += waited;
+            self.shared
+                .waiting_ns
+                .fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
             let b = match received {
                 Ok(b) => b,
                 Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
                 Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
             };
-            self.shared
-                .waiting_ns
-                .fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
             if b.obs_dim as usize != self.obs_dim || b.act_dim != ACT_DIM {
                 self.shared.bad_batches.fetch_add(1, Ordering::Relaxed);
                 warn!(
