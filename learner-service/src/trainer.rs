@@ -118,7 +118,6 @@ impl TrainThread {
                 source,
             })?;
         let mut last_ck = Instant::now();
-        let mut last_log = Instant::now();
         let mut window: Vec<UpdateStats> = Vec::new();
         let mut last_conn = Instant::now();
         let mut phases = Phases::new();
@@ -199,8 +198,8 @@ impl TrainThread {
                     r => r?,
                 }
             }
-            if last_log.elapsed() >= Duration::from_secs(5) {
-                last_log = Instant::now();
+            // The metrics line's interval is the phases' own: one clock for both.
+            if phases.started.elapsed() >= Duration::from_secs(5) {
                 self.log(&mut metrics, &window, phases.take())?;
                 window.clear();
             }
