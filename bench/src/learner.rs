@@ -12,8 +12,15 @@
 //! other; medians and ranges over the rounds are
 //! reported, with the load average before each measurement, thread counts and library versions.
 //!
-//! Layout: [`LearnerBenchArgs`] (flags), [`run_learner`] (rounds, report), `measure_rust`,
-//! `measure_python` (one measurement each), `report` (Markdown).
+//! With `--checkpoint` (a run's `learner/` folder) every measurement of ours starts from that
+//! trained state instead of a fresh agent, and with `--replay` (a run's `replay/replay.bin`) the
+//! batches come from that run's data: a trained state carries what a fresh one lacks, such as
+//! subnormal Adam moments, and `--flush-denormal false,true` measures `agent.flush_denormal`
+//! against it side by side, each measurement reporting the state's subnormal share.
+//!
+//! Layout: [`LearnerBenchArgs`] (flags), [`run_learner`] (rounds, report), `rust_replay` and
+//! `start_agent` (what ours starts from), `measure_rust`, `measure_python` (one measurement
+//! each), `report` (Markdown).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -60,9 +67,22 @@ impl PyMode {
 /// Arguments of `acrnav-bench learner`.
 #[derive(Debug, clap::Args)]
 pub struct LearnerBenchArgs {
-    /// Algorithms to measure (TD3-family; the PyTorch side has no SAC).
-    #[arg(long, value_delimiter = ',', default_value = "acr-td3,td3")]
-    pub algos: Vec<Algo>,
+    /// Algorithms to measure (TD3-family; the PyTorch side has no SAC). Default acr-td3,td3;
+    /// with `--checkpoint`, the checkpoint's algorithm (the flag is then refused).
+    #[arg(long, value_delimiter = ',')]
+    pub algos: Option<Vec<Algo>>,
+    /// Start every measurement of our update from this learner checkpoint (a run's
+    /// `learner/` folder: weights and Adam moments, as training left them) instead of a fresh
+    /// agent; `--config` should be that run's `config.toml` (its shapes are checked).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Sample the batches from this replay checkpoint (a run's `replay/replay.bin`) instead of
+    /// random transitions.
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
+    /// Settings of `agent.flush_denormal` to measure for our update, each in every round.
+    #[arg(long, value_delimiter = ',', default_value = "false")]
+    pub flush_denormal: Vec<bool>,
     /// Training config whose [agent] and [env] set shapes and hyperparameters (default: defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -120,6 +140,9 @@ struct Measurement {
     /// Ours only: the part of an update spent sampling the batch and making its tensors (what a
     /// prefetching sampler thread could overlap with the update), ms.
     sample_ms: Option<f64>,
+    /// Ours only: the share of the agent's state (weights, targets, Adam moments) that is
+    /// subnormal, at the measurement's start and end.
+    subnormal_share: Option<[f64; 2]>,
     threads: i64,
     loadavg_before: Option<[f64; 3]>,
 }
@@ -144,13 +167,34 @@ struct RustRate {
     updates: u64,
     /// Mean time per update in `sample_into` and `TensorBatch::from_slices`, ms.
     sample_ms: f64,
+    /// [`Agent::subnormal_share`] before the first update and after the last.
+    subnormal_share: [f64; 2],
 }
 
-/// Our update: `seconds` of updates on random transitions.
-fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<RustRate> {
-    let layout = cfg.layout();
-    let mut agent = Agent::new(cfg.algo, cfg.agent.clone(), layout, 0)?;
-    let d = layout.obs_dim();
+/// The replay our update samples from: random transitions, or a run's replay checkpoint.
+fn rust_replay(args: &LearnerBenchArgs, d: usize) -> Result<acrnav_replay::ReplayBuffer> {
+    let Some(path) = &args.replay else {
+        return random_replay(d);
+    };
+    let replay = acrnav_replay::ReplayBuffer::load(path)
+        .with_context(|| format!("loading the replay checkpoint {}", path.display()))?;
+    ensure!(
+        replay.obs_dim() == d && replay.act_dim() == ACT_DIM,
+        "{} holds {}-dimensional observations and {}-dimensional actions; the config's are {d} and {ACT_DIM}",
+        path.display(),
+        replay.obs_dim(),
+        replay.act_dim()
+    );
+    ensure!(
+        !replay.is_empty(),
+        "{} holds no transitions",
+        path.display()
+    );
+    Ok(replay)
+}
+
+/// [`REPLAY_SIZE`] random transitions (seed 0).
+fn random_replay(d: usize) -> Result<acrnav_replay::ReplayBuffer> {
     let a = ACT_DIM;
     let mut replay = acrnav_replay::ReplayBuffer::new(REPLAY_SIZE, d, a)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -169,6 +213,35 @@ fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<RustRate> {
         terminated: &term,
         truncated: &trunc,
     })?;
+    Ok(replay)
+}
+
+/// The agent a measurement starts from: `cfg`'s fresh agent, or the checkpoint's state run at
+/// `cfg`'s `matmul` and `flush_denormal`.
+fn start_agent(cfg: &TrainConfig, checkpoint: Option<&Path>) -> Result<Agent> {
+    let Some(dir) = checkpoint else {
+        return Ok(Agent::new(cfg.algo, cfg.agent.clone(), cfg.layout(), 0)?);
+    };
+    let agent = Agent::load_with(dir, |c| {
+        c.matmul = cfg.agent.matmul;
+        c.flush_denormal = cfg.agent.flush_denormal;
+    })
+    .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
+    Ok(agent)
+}
+
+/// Our update: `seconds` of updates on batches from `replay` (the same batches every
+/// measurement: the sampler's seed is 0), starting from [`start_agent`].
+fn measure_rust(
+    cfg: &TrainConfig,
+    checkpoint: Option<&Path>,
+    replay: &acrnav_replay::ReplayBuffer,
+    seconds: f64,
+) -> Result<RustRate> {
+    let mut agent = start_agent(cfg, checkpoint)?;
+    let d = cfg.layout().obs_dim();
+    let a = ACT_DIM;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut batch = acrnav_replay::Batch::new(cfg.agent.batch_size, d, a);
     // One update; returns the time spent sampling.
     let mut one = |agent: &mut Agent| -> Result<std::time::Duration> {
@@ -186,6 +259,7 @@ fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<RustRate> {
         agent.update(&tb);
         Ok(sampled)
     };
+    let share_start = agent.subnormal_share();
     for _ in 0..WARMUP_UPDATES {
         one(&mut agent)?;
     }
@@ -198,10 +272,12 @@ fn measure_rust(cfg: &TrainConfig, seconds: f64) -> Result<RustRate> {
         }
         count += 10;
     }
+    let elapsed = start.elapsed().as_secs_f64();
     Ok(RustRate {
-        updates_per_s: count as f64 / start.elapsed().as_secs_f64(),
+        updates_per_s: count as f64 / elapsed,
         updates: count,
         sample_ms: sampling.as_secs_f64() * 1000.0 / count.max(1) as f64,
+        subnormal_share: [share_start, agent.subnormal_share()],
     })
 }
 
@@ -382,13 +458,17 @@ fn median(xs: &mut [f64]) -> f64 {
 const RUST: &str = "Rust + tch (acrnav)";
 
 /// Our implementation's name at precision `p`: [`RUST`] for fp32, as in earlier reports; `auto`
-/// is named with what it resolved to on this CPU.
-fn rust_name(p: MatmulPrecision) -> String {
-    match p {
+/// is named with what it resolved to on this CPU; `flush` adds `subnormals flushed`.
+fn rust_name(p: MatmulPrecision, flush: bool) -> String {
+    let name = match p {
         MatmulPrecision::F32 => RUST.to_owned(),
         MatmulPrecision::Bf16 => format!("{RUST}, {}", p.name()),
         MatmulPrecision::Auto => format!("{RUST}, {} ({})", p.name(), p.resolved().name()),
+    };
+    if flush {
+        return format!("{name}, subnormals flushed");
     }
+    name
 }
 
 fn py_name(mode: PyMode) -> String {
@@ -405,18 +485,41 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     if args.threads > 0 {
         tch::set_num_threads(args.threads);
     }
-    let base = match &args.config {
+    let mut base = match &args.config {
         Some(p) => TrainConfig::load(p)?,
         None => TrainConfig::new(Algo::AcrTd3),
     };
-    let configs: Vec<TrainConfig> = args
-        .algos
+    let algos = match (&args.checkpoint, &args.algos) {
+        (Some(_), Some(_)) => bail!("--algos with --checkpoint: the checkpoint sets the algorithm"),
+        (Some(dir), None) => {
+            ensure!(
+                !args.python,
+                "--python with --checkpoint: the PyTorch side starts from a fresh agent"
+            );
+            let agent = Agent::load(dir)
+                .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
+            ensure!(
+                *agent.layout() == base.layout(),
+                "the checkpoint {} was trained on another observation layout than {}'s; pass its run's config.toml",
+                dir.display(),
+                args.config
+                    .as_ref()
+                    .map_or("the defaults".to_owned(), |p| p.display().to_string())
+            );
+            base.agent = agent.config().clone();
+            vec![agent.algo()]
+        }
+        (None, Some(algos)) => algos.clone(),
+        (None, None) => vec![Algo::AcrTd3, Algo::Td3],
+    };
+    let configs: Vec<TrainConfig> = algos
         .iter()
         .map(|&algo| TrainConfig {
             algo,
             ..base.clone()
         })
         .collect();
+    let replay = rust_replay(args, base.layout().obs_dim())?;
     if args.python {
         for c in &configs {
             python_args(c, args, PyMode::Eager)?;
@@ -427,17 +530,24 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     for round in 1..=args.rounds {
         for cfg in &configs {
             let algo = cfg.algo;
-            for &p in &args.precisions {
+            for (&p, &flush) in args
+                .precisions
+                .iter()
+                .flat_map(|p| args.flush_denormal.iter().map(move |f| (p, f)))
+            {
                 let mut at = cfg.clone();
                 at.agent.matmul = p;
-                let name = rust_name(p);
+                at.agent.flush_denormal = flush;
+                let name = rust_name(p, flush);
                 let load = loadavg();
-                let r = measure_rust(&at, args.seconds)?;
+                let r = measure_rust(&at, args.checkpoint.as_deref(), &replay, args.seconds)?;
                 println!(
-                    "round {round} {name} {}: {:.1} updates/s, {:.3} ms/update sampling",
+                    "round {round} {name} {}: {:.1} updates/s, {:.3} ms/update sampling, state {:.2} -> {:.2} % subnormal",
                     algo.display(),
                     r.updates_per_s,
-                    r.sample_ms
+                    r.sample_ms,
+                    100.0 * r.subnormal_share[0],
+                    100.0 * r.subnormal_share[1]
                 );
                 all.push(Measurement {
                     round,
@@ -446,6 +556,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
                     updates_per_s: r.updates_per_s,
                     updates: r.updates,
                     sample_ms: Some(r.sample_ms),
+                    subnormal_share: Some(r.subnormal_share),
                     threads: i64::from(tch::get_num_threads()),
                     loadavg_before: load,
                 });
@@ -470,6 +581,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
                     updates_per_s: r.updates_per_s,
                     updates: r.updates,
                     sample_ms: None,
+                    subnormal_share: None,
                     threads: r.threads,
                     loadavg_before: load,
                 });
@@ -478,7 +590,7 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
     }
     let matmul = measure_matmul(&base, args.seconds.min(5.0));
     println!("libtorch matrix products of the largest shape: {matmul:.1} GFLOP/s");
-    let md = report(args, &base, &all, &py_env, matmul)?;
+    let md = report(args, &base, &replay, &all, &py_env, matmul)?;
     if let Some(dir) = args.out.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -554,6 +666,7 @@ fn flops_line(cfg: &TrainConfig, algos: &[Algo]) -> String {
 fn report(
     args: &LearnerBenchArgs,
     cfg: &TrainConfig,
+    replay: &acrnav_replay::ReplayBuffer,
     all: &[Measurement],
     py_env: &serde_json::Value,
     matmul_gflops: f64,
@@ -597,8 +710,19 @@ fn report(
     let algos = report_algos(all);
     writeln!(
         md,
-        "Update: batch {batch} from a {REPLAY_SIZE}-transition replay of random transitions, one critic step (twin critics), every {delay} updates the actor step (ACR-TD3: eq. 3-6 with eq. 5 {form}) and soft target updates; actor {d}-{hidden}-2, critics ({d}+2)-{hidden}-1, Adam (PyTorch defaults). Shapes from {source}. {rounds} rounds of {secs} s per implementation and algorithm, one after the other in each round. {others}Matrix-multiply work per update, counted from the shapes, MFLOP: {mflop} (element-wise work not counted).\n",
+        "Update: batch {batch} from {source_replay}, {start}; one critic step (twin critics), every {delay} updates the actor step (ACR-TD3: eq. 3-6 with eq. 5 {form}) and soft target updates; actor {d}-{hidden}-2, critics ({d}+2)-{hidden}-1, Adam (PyTorch defaults). Shapes from {source}. {rounds} rounds of {secs} s per implementation and algorithm, one after the other in each round. {others}Matrix-multiply work per update, counted from the shapes, MFLOP: {mflop} (element-wise work not counted).\n",
         batch = cfg.agent.batch_size,
+        source_replay = args.replay.as_ref().map_or_else(
+            || format!("a {REPLAY_SIZE}-transition replay of random transitions"),
+            |p| format!("the replay checkpoint `{}` ({} transitions)", p.display(), replay.len())
+        ),
+        start = args.checkpoint.as_ref().map_or_else(
+            || "from a fresh agent".to_owned(),
+            |p| format!(
+                "every measurement of ours starting from the learner checkpoint `{}` (its weights and Adam moments as training left them)",
+                p.display()
+            )
+        ),
         delay = cfg.agent.policy_delay,
         d = layout.obs_dim(),
         rounds = args.rounds,
@@ -612,9 +736,9 @@ fn report(
     )?;
     writeln!(
         md,
-        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | of which sampling, ms | matmul GFLOP/s |"
+        "| implementation | algorithm | updates/s (median) | range over rounds | ms/update | of which sampling, ms | matmul GFLOP/s | state subnormal, start -> end |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
     let mut keys: Vec<(String, Algo)> = Vec::new();
     for m in all {
         if !keys
@@ -643,9 +767,17 @@ fn report(
         } else {
             format!("{:.3}", median(&mut sample))
         };
+        // The first round's shares (every round starts from the same state).
+        let share = all
+            .iter()
+            .find(|m| m.implementation == *imp && m.algo == *algo)
+            .and_then(|m| m.subnormal_share)
+            .map_or("-".to_owned(), |[a, b]| {
+                format!("{:.2} -> {:.2} %", 100.0 * a, 100.0 * b)
+            });
         writeln!(
             md,
-            "| {imp} | {} | {med:.1} | {:.1}-{:.1} | {:.2} | {sample} | {:.1} |",
+            "| {imp} | {} | {med:.1} | {:.1}-{:.1} | {:.2} | {sample} | {:.1} | {share} |",
             algo.display(),
             r[0],
             r[r.len() - 1],
@@ -670,13 +802,21 @@ fn report(
             .join(", "),
     )?;
     let is_ours = |imp: &str| imp.starts_with(RUST);
+    // A flushed variant's unflushed twin (`rust_name` appends the suffix).
+    let unflushed = |imp: &str| imp.strip_suffix(", subnormals flushed").map(str::to_owned);
     let pairs: Vec<(&str, &str, Algo)> = keys
         .iter()
         .filter(|(o, _)| is_ours(o))
         .flat_map(|(ours, algo)| {
+            let twin = unflushed(ours);
             keys.iter()
-                // Ours against every other implementation, and bf16 against our fp32.
-                .filter(move |(t, a)| a == algo && t != ours && (!is_ours(t) || t == RUST))
+                // Ours against every other implementation, bf16 against our fp32, and a
+                // flushed variant against its unflushed twin.
+                .filter(move |(t, a)| {
+                    a == algo
+                        && t != ours
+                        && (!is_ours(t) || t == RUST || twin.as_deref() == Some(t.as_str()))
+                })
                 .map(move |(theirs, _)| (ours.as_str(), theirs.as_str(), *algo))
         })
         .collect();

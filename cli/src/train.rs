@@ -133,13 +133,18 @@ pub fn run(args: &TrainArgs) -> Result<Ended> {
     );
     bar.set_position(trainer.env_steps());
     eprintln!(
-        "training {} on `{}` ({} envs, {} env steps, {} min budget, {} products) into {}",
+        "training {} on `{}` ({} envs, {} env steps, {} min budget, {} products{}) into {}",
         trainer.config().algo.display(),
         trainer.config().scenario,
         trainer.config().train.num_envs,
         total,
         trainer.config().train.max_minutes,
         trainer.config().agent.matmul.resolved().name(),
+        if trainer.config().agent.flush_denormal {
+            ", subnormals flushed"
+        } else {
+            ""
+        },
         dir.display()
     );
     let metrics = dir.join("metrics.jsonl");

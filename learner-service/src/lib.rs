@@ -182,6 +182,7 @@ pub async fn run(
         addr = %serving.addr(),
         algo = cfg.algo.name(),
         matmul = cfg.agent.matmul.resolved().name(),
+        flush_denormal = cfg.agent.flush_denormal,
         "learner serving"
     );
 

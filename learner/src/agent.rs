@@ -365,7 +365,10 @@ impl Agent {
     }
 
     /// One gradient update on `batch`.
+    /// With `agent.flush_denormal` the update's kernels run with subnormals flushed to zero and
+    /// the thread's default floating-point environment is back when it returns.
     pub fn update(&mut self, batch: &TensorBatch) -> UpdateStats {
+        let _flush = crate::fpenv::FlushDenormal::enter(self.cfg.flush_denormal);
         self.updates += 1;
         match self.algo {
             Algo::Sac => self.update_sac(batch),
@@ -533,14 +536,9 @@ impl Agent {
         (self.actor_opt.steps(), self.critic_opt.steps())
     }
 
-    /// Writes `agent.safetensors` (every network, target and optimiser moment) and `agent.json`
-    /// (hyperparameters, counters, generator position) into `dir`, each through a temporary file
-    /// renamed into place.
-    pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
-        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io {
-            path: dir.display().to_string(),
-            source,
-        })?;
+    /// Every tensor of the state as [`Agent::save`] names it (networks, targets, optimiser
+    /// moments), with the actor's, the critics' and the temperature's Adam step counts.
+    fn state_tensors(&self) -> (Vec<(String, Tensor)>, [i64; 3]) {
         let mut tensors: Vec<(String, Tensor)> = vec![("actor".into(), self.actor_flat().detach())];
         for (k, t) in self.critic_flats().into_iter().enumerate() {
             tensors.push((format!("critic.q{}", k + 1), t.detach()));
@@ -568,6 +566,28 @@ impl Agent {
                 alpha_steps = steps;
             }
         }
+        (tensors, [actor_steps, critic_steps, alpha_steps])
+    }
+
+    /// The share of the state's values ([`Agent::save`]'s tensors) that are subnormal floats:
+    /// what `agent.flush_denormal` is about ([`crate::fpenv`]).
+    pub fn subnormal_share(&self) -> f64 {
+        let (tensors, _) = self.state_tensors();
+        let (sub, all) = tensors.iter().fold((0i64, 0i64), |(s, n), (_, t)| {
+            (s + crate::fpenv::subnormals(t), n + t.numel() as i64)
+        });
+        sub as f64 / all.max(1) as f64
+    }
+
+    /// Writes `agent.safetensors` (every network, target and optimiser moment) and `agent.json`
+    /// (hyperparameters, counters, generator position) into `dir`, each through a temporary file
+    /// renamed into place.
+    pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
+        std::fs::create_dir_all(dir).map_err(|source| LearnerError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let (tensors, [actor_steps, critic_steps, alpha_steps]) = self.state_tensors();
         let weights = dir.join("agent.safetensors");
         // libtorch writes the file; it is flushed before the rename, like every file here.
         let tmp = fsio::temp_name(&weights);
@@ -602,6 +622,16 @@ impl Agent {
 
     /// Restores an agent written by [`Agent::save`].
     pub fn load(dir: &Path) -> Result<Self, LearnerError> {
+        Self::load_with(dir, |_| {})
+    }
+
+    /// [`Agent::load`] with the saved hyperparameters edited by `edit` first (a benchmark runs a
+    /// trained state at another `matmul` or `flush_denormal`; the weights and moments are fp32
+    /// either way). The edited config is validated as a new agent's is.
+    pub fn load_with(
+        dir: &Path,
+        edit: impl FnOnce(&mut AgentConfig),
+    ) -> Result<Self, LearnerError> {
         let json_path = dir.join("agent.json");
         let text = std::fs::read_to_string(&json_path).map_err(|source| LearnerError::Io {
             path: json_path.display().to_string(),
@@ -611,7 +641,8 @@ impl Agent {
             path: json_path.display().to_string(),
             message,
         };
-        let state: AgentState = serde_json::from_str(&text).map_err(|e| ck(e.to_string()))?;
+        let mut state: AgentState = serde_json::from_str(&text).map_err(|e| ck(e.to_string()))?;
+        edit(&mut state.config);
         let mut agent = Agent::new(state.algo, state.config.clone(), state.layout, 0)?;
         let weights = dir.join("agent.safetensors");
         let tensors: HashMap<String, Tensor> = Tensor::read_safetensors(&weights)

@@ -257,6 +257,10 @@ pub struct AgentConfig {
     pub exploration_noise: f64,
     /// Element type of the learner's matrix products (see [`MatmulPrecision`]; fp32 by default).
     pub matmul: MatmulPrecision,
+    /// Subnormal floats flushed to zero during each update (flush-to-zero and
+    /// denormals-are-zero on the updating thread, libtorch's `setFlushDenormal`; see
+    /// [`crate::fpenv`]). Off by default until measured (`results/navigation.md`, Next 4).
+    pub flush_denormal: bool,
     /// ACR-TD3's regularisation.
     pub acr: AcrConfig,
     /// SAC's temperature.
@@ -280,6 +284,7 @@ impl Default for AgentConfig {
             target_min_weight: 1.0,
             exploration_noise: 0.1,
             matmul: MatmulPrecision::F32,
+            flush_denormal: false,
             acr: AcrConfig::default(),
             sac: SacConfig::default(),
         }
@@ -380,6 +385,12 @@ impl AgentConfig {
         }
         if !(self.sac.init_alpha.is_finite() && self.sac.init_alpha > 0.0) {
             return bad("sac.init_alpha", "must be positive".into());
+        }
+        if self.flush_denormal && !crate::fpenv::supported() {
+            return bad(
+                "flush_denormal",
+                "is set, but this CPU cannot flush subnormals to zero (no DAZ)".into(),
+            );
         }
         Ok(())
     }

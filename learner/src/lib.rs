@@ -6,6 +6,7 @@
 //! - [`net`]: MLP, deterministic actor, critic, squashed Gaussian actor.
 //! - [`acr`]: the action-constrained regulariser, equations 3-6.
 //! - [`adam`]: Adam with checkpointable state.
+//! - [`fpenv`]: subnormals flushed to zero during an update (`agent.flush_denormal`).
 //! - [`agent`]: the four algorithms' updates, checkpoints.
 //! - [`policy`]: the inference policy file and its loader.
 //! - [`fsio`]: durable writes and checkpoint sets (`acrnav_replay::fsio`, re-exported).
@@ -20,6 +21,7 @@ pub mod agent;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod fpenv;
 pub use acrnav_replay::fsio;
 pub mod net;
 pub mod policy;

@@ -445,3 +445,72 @@ fn n_step_targets_bootstrap_with_gamma_to_the_n() {
         }
     }
 }
+
+/// Whether `x * y` through a libtorch kernel on this thread gives a subnormal (the default
+/// floating-point environment) rather than zero (subnormals flushed).
+fn thread_keeps_subnormals() -> bool {
+    let x = (Tensor::from_slice(&[1e-30f32]) * 1e-10).double_value(&[0]) as f32;
+    x.is_subnormal()
+}
+
+/// The subnormal share of the state after one TD3 update from a state whose critic Adam moments
+/// are all subnormal (1e-40) and whose critics are dead (every weight and bias -0.5: every
+/// hidden pre-activation is negative on these batches, so nearly every critic gradient is
+/// exactly zero and its moments decay in place), run at `flush_denormal`.
+fn subnormal_share_after_an_update_on_dead_critics(flush_denormal: bool) -> (f64, f64) {
+    let trained = agent(Algo::Td3, small_config(), 5);
+    let dir = tempfile::tempdir().expect("temp dir");
+    trained.save(dir.path()).expect("save");
+    let weights = dir.path().join("agent.safetensors");
+    let edited: Vec<(String, Tensor)> = Tensor::read_safetensors(&weights)
+        .expect("read")
+        .into_iter()
+        .map(|(name, t)| {
+            let value = match name.as_str() {
+                "critic.q1" | "critic.q2" => Some(-0.5),
+                "opt.critic.m.critics" | "opt.critic.v.critics" => Some(1e-40),
+                _ => None,
+            };
+            let t = match value {
+                Some(v) => t.full_like(v),
+                None => t,
+            };
+            (name, t)
+        })
+        .collect();
+    Tensor::write_safetensors(&edited, &weights).expect("write");
+    let mut a = {
+        let _guard = torch_rng_lock();
+        Agent::load_with(dir.path(), |c| c.flush_denormal = flush_denormal).expect("load")
+    };
+    assert_eq!(a.config().flush_denormal, flush_denormal);
+    let before = a.subnormal_share();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    a.update(&random_batch(&mut rng, 64));
+    (before, a.subnormal_share())
+}
+
+/// `agent.flush_denormal`: the update reads the subnormal moments as zero and writes none, where
+/// without it they stay subnormal; either way the thread's floating-point environment is the
+/// default again once the update returns.
+#[test]
+fn flush_denormal_updates_write_no_subnormal_and_restore_the_thread() {
+    assert!(thread_keeps_subnormals(), "the default environment");
+    let (before, kept) = subnormal_share_after_an_update_on_dead_critics(false);
+    assert!(
+        before > 0.25,
+        "the critics' moments are a large part of the state: {before}"
+    );
+    assert!(
+        kept > 0.25,
+        "without flushing the moments decay as subnormals: {kept}"
+    );
+    assert!(thread_keeps_subnormals());
+    let (before, flushed) = subnormal_share_after_an_update_on_dead_critics(true);
+    assert!(before > 0.25, "{before}");
+    assert_eq!(flushed, 0.0, "no subnormal left after a flushed update");
+    assert!(
+        thread_keeps_subnormals(),
+        "the update restores the default environment"
+    );
+}

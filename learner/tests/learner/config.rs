@@ -92,6 +92,22 @@ fn matmul_precision_reads_f32_and_bf16_and_refuses_others() {
     );
 }
 
+/// `agent.flush_denormal`: off by default, a boolean, anything else refused with the key named.
+#[test]
+fn flush_denormal_is_off_by_default_and_a_boolean() {
+    let default = parse("algo = \"acr-td3\"\n").expect("defaults");
+    assert!(!default.agent.flush_denormal, "off by default");
+    let on = parse("algo = \"td3\"\n[agent]\nflush_denormal = true\n").expect("on");
+    assert!(on.agent.flush_denormal);
+    let msg = parse("algo = \"td3\"\n[agent]\nflush_denormal = \"yes\"\n")
+        .expect_err("a string is not a boolean")
+        .to_string();
+    assert!(
+        msg.contains("flush_denormal") && msg.contains("boolean"),
+        "the error says what is wrong: {msg}"
+    );
+}
+
 /// `auto` resolves to this CPU's precision: bf16 where the kernel lists `avx512_bf16` among the
 /// CPU's flags, fp32 where it does not; `f32` and `bf16` are themselves on every CPU.
 #[test]
