@@ -456,9 +456,11 @@ fn median(xs: &mut [f64]) -> f64 {
 }
 
 const RUST: &str = "Rust + tch (acrnav)";
+/// What [`rust_name`] appends for `agent.flush_denormal`.
+const FLUSHED: &str = ", subnormals flushed";
 
 /// Our implementation's name at precision `p`: [`RUST`] for fp32, as in earlier reports; `auto`
-/// is named with what it resolved to on this CPU; `flush` adds `subnormals flushed`.
+/// is named with what it resolved to on this CPU; `flush` appends [`FLUSHED`].
 fn rust_name(p: MatmulPrecision, flush: bool) -> String {
     let name = match p {
         MatmulPrecision::F32 => RUST.to_owned(),
@@ -466,7 +468,7 @@ fn rust_name(p: MatmulPrecision, flush: bool) -> String {
         MatmulPrecision::Auto => format!("{RUST}, {} ({})", p.name(), p.resolved().name()),
     };
     if flush {
-        return format!("{name}, subnormals flushed");
+        return format!("{name}{FLUSHED}");
     }
     name
 }
@@ -500,11 +502,11 @@ pub fn run_learner(args: &LearnerBenchArgs) -> Result<()> {
                 .with_context(|| format!("loading the learner checkpoint {}", dir.display()))?;
             ensure!(
                 *agent.layout() == base.layout(),
-                "the checkpoint {} was trained on another observation layout than {}'s; pass its run's config.toml",
+                "the checkpoint {} was trained on another observation layout than {} gives; pass its run's config.toml",
                 dir.display(),
                 args.config
                     .as_ref()
-                    .map_or("the defaults".to_owned(), |p| p.display().to_string())
+                    .map_or("the default config".to_owned(), |p| p.display().to_string())
             );
             base.agent = agent.config().clone();
             vec![agent.algo()]
@@ -802,8 +804,8 @@ fn report(
             .join(", "),
     )?;
     let is_ours = |imp: &str| imp.starts_with(RUST);
-    // A flushed variant's unflushed twin (`rust_name` appends the suffix).
-    let unflushed = |imp: &str| imp.strip_suffix(", subnormals flushed").map(str::to_owned);
+    // A flushed variant's unflushed twin.
+    let unflushed = |imp: &str| imp.strip_suffix(FLUSHED).map(str::to_owned);
     let pairs: Vec<(&str, &str, Algo)> = keys
         .iter()
         .filter(|(o, _)| is_ours(o))

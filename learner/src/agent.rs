@@ -365,6 +365,7 @@ impl Agent {
     }
 
     /// One gradient update on `batch`.
+    ///
     /// With `agent.flush_denormal` the update's kernels run with subnormals flushed to zero and
     /// the thread's default floating-point environment is back when it returns.
     pub fn update(&mut self, batch: &TensorBatch) -> UpdateStats {
