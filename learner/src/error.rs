@@ -11,6 +11,14 @@ pub enum LearnerError {
         /// What is wrong.
         message: String,
     },
+    /// A TOML document does not parse into a config (syntax, a wrong type, an unknown key).
+    #[error("{origin}: {message}")]
+    Parse {
+        /// The document: a file path, or what the caller named it.
+        origin: String,
+        /// The parser's message (line, key and what was expected).
+        message: String,
+    },
     /// libtorch reported an error.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),

@@ -234,8 +234,8 @@ impl TrainConfig {
 
     /// Parses TOML; `origin` names the document in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, LearnerError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| LearnerError::Config {
-            field: origin.to_owned(),
+        let cfg: Self = toml::from_str(text).map_err(|e| LearnerError::Parse {
+            origin: origin.to_owned(),
             message: e.to_string(),
         })?;
         cfg.validate()?;

@@ -108,6 +108,28 @@ fn flush_denormal_is_off_by_default_and_a_boolean() {
     );
 }
 
+/// A document that does not parse is named as the document, not as a field of it.
+#[test]
+fn a_parse_error_names_the_document() {
+    match parse("algo = \"td3\"\n[agent]\nbatch_size = \"many\"\n") {
+        Err(LearnerError::Parse { origin, message }) => {
+            assert_eq!(origin, "test.toml");
+            assert!(
+                message.contains("batch_size"),
+                "the key is named: {message}"
+            );
+        }
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+    let msg = parse("algo = \"td3\"\n[agent\n")
+        .expect_err("syntax")
+        .to_string();
+    assert!(
+        msg.starts_with("test.toml: ") && !msg.contains("config field"),
+        "{msg}"
+    );
+}
+
 /// `auto` resolves to this CPU's precision: bf16 where the kernel lists `avx512_bf16` among the
 /// CPU's flags, fp32 where it does not; `f32` and `bf16` are themselves on every CPU.
 #[test]
