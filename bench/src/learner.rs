@@ -28,6 +28,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use acrnav_learner::config::{MatmulPrecision, ObstacleForm};
+use acrnav_learner::fpenv;
 use acrnav_learner::train::TrainConfig;
 use acrnav_learner::{Agent, Algo, TensorBatch};
 use acrnav_sim::ACT_DIM;
@@ -456,11 +457,9 @@ fn median(xs: &mut [f64]) -> f64 {
 }
 
 const RUST: &str = "Rust + tch (acrnav)";
-/// What [`rust_name`] appends for `agent.flush_denormal`.
-const FLUSHED: &str = ", subnormals flushed";
 
 /// Our implementation's name at precision `p`: [`RUST`] for fp32, as in earlier reports; `auto`
-/// is named with what it resolved to on this CPU; `flush` appends [`FLUSHED`].
+/// is named with what it resolved to on this CPU; `flush` appends [`fpenv::FLUSHED`].
 fn rust_name(p: MatmulPrecision, flush: bool) -> String {
     let name = match p {
         MatmulPrecision::F32 => RUST.to_owned(),
@@ -468,7 +467,7 @@ fn rust_name(p: MatmulPrecision, flush: bool) -> String {
         MatmulPrecision::Auto => format!("{RUST}, {} ({})", p.name(), p.resolved().name()),
     };
     if flush {
-        return format!("{name}{FLUSHED}");
+        return format!("{name}, {}", fpenv::FLUSHED);
     }
     name
 }
@@ -805,7 +804,11 @@ fn report(
     )?;
     let is_ours = |imp: &str| imp.starts_with(RUST);
     // A flushed variant's unflushed twin.
-    let unflushed = |imp: &str| imp.strip_suffix(FLUSHED).map(str::to_owned);
+    let unflushed = |imp: &str| {
+        imp.strip_suffix(fpenv::FLUSHED)
+            .and_then(|rest| rest.strip_suffix(", "))
+            .map(str::to_owned)
+    };
     let pairs: Vec<(&str, &str, Algo)> = keys
         .iter()
         .filter(|(o, _)| is_ours(o))

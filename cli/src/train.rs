@@ -141,9 +141,9 @@ pub fn run(args: &TrainArgs) -> Result<Ended> {
         trainer.config().train.max_minutes,
         trainer.config().agent.matmul.resolved().name(),
         if trainer.config().agent.flush_denormal {
-            ", subnormals flushed"
+            format!(", {}", acrnav_learner::fpenv::FLUSHED)
         } else {
-            ""
+            String::new()
         },
         dir.display()
     );

@@ -27,10 +27,13 @@
 //! threads' share of a kernel is not flushed (libtorch's switch has the same limit); training
 //! runs use one.
 //!
-//! Layout: `set` (the switch), [`FlushDenormal`] (the scope), [`supported`], [`subnormals`]
-//! (a tensor's count).
+//! Layout: [`FLUSHED`] (the setting's name), `set` (the switch), [`FlushDenormal`] (the scope),
+//! [`supported`], [`subnormals`] (a tensor's count).
 
 use tch::{Kind, Tensor};
+
+/// What start lines and benchmark reports call the setting when it is on.
+pub const FLUSHED: &str = "subnormals flushed";
 
 unsafe extern "C" {
     /// `static bool at::Context::setFlushDenormal(bool on)`: true when the CPU could do it.
