@@ -12,6 +12,10 @@ so that the headline of results/navigation.md and README.md is read, not retyped
 - the seven-world validation mean, val-fast and the difference to ACR-TD3 paired by seed:
   results/val-seven.md (the table of that budget, "every algorithm against ACR-TD3 ...").
 
+The timed two hours of `acrnav run` read the same files under results/sixty/ (the archive's
+`sixty` runs); their Env3 with goals off the movers' paths shows "-" until results/sixty/test-path/
+is written.
+
 A budget gets a table once ACR-TD3 has a row in results/table2.md at it. A baseline without runs
 at that budget, or without its val-seven row yet, shows "-" in the missing columns.
 
@@ -31,22 +35,30 @@ val_seven = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(val_seven)
 RECIPE = val_seven.RECIPE
 ALGORITHMS = [RECIPE, "TD3", "SAC", "DDPG"]
-# (label suffix, what the budget is, the heading of its table in val-seven.md): the recipe's budget
-# since round 17 first, then the one of rounds 14-16.
+# (label suffix, what the budget is, the heading of its table in val-seven.md, the directory of its
+# Env1-3 tables under RESULTS): the recipe's budget since round 17 first, then the timed two hours
+# of `acrnav run` (item 27 on; the headline moves there once every baseline has three seeds), then
+# the budget of rounds 14-16.
 BUDGETS = [
     (val_seven.DOUBLED_SUFFIX, "the recipe's 2.4M steps (configs/nav.toml since round 17)",
-     val_seven.DOUBLED_TITLE),
+     val_seven.DOUBLED_TITLE, ""),
+    (val_seven.TWO_HOURS_SUFFIX,
+     "two hours of ./scripts/main.sh (acrnav run, configs/ablations/nav-sixty-4800k.toml: 4.8M "
+     "steps or 120 minutes, whichever ends first; results/sixty/)",
+     val_seven.TWO_HOURS_TITLE, "sixty"),
     (val_seven.BUDGET_SUFFIX, "1.2M steps (configs/ablations/nav-1200k.toml, the recipe of rounds 14-16)",
-     val_seven.BUDGET_TITLE),
+     val_seven.BUDGET_TITLE, ""),
 ]
 
 
 def section(path, heading, required=True):
-    """The lines of the first `## ` section of `path` whose heading starts with `heading`; if there
-    is none, exit naming the file and the heading, or return [] when it is not `required`."""
+    """The lines of the first `## ` section of `path` whose heading starts with `heading`; if the
+    file or the section is missing, exit naming them, or return [] when it is not `required`."""
     try:
         lines = open(path, encoding="utf-8").read().splitlines()
     except FileNotFoundError:
+        if not required:
+            return []
         sys.exit(f"{path}: not found (./scripts/nav-experiments.sh tables writes it)")
     for i, line in enumerate(lines):
         if line.startswith("## " + heading):
@@ -85,9 +97,6 @@ def two_places(number):
 
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "results"
-    success = rows(section(f"{root}/table2.md", "Table 2."))
-    path = rows(section(f"{root}/test-path/table2.md", "Table 2."))
-    efficiency = rows(section(f"{root}/table3.md", "Path efficiency"))
     print("# The headline: the four algorithms at each budget of the recipe\n")
     print(
         "Mean over training seeds ± 95 % CI over seeds; fixed sets of 500 episodes per world, eval "
@@ -95,12 +104,19 @@ def main():
         "off every mover's path (results/test-path/table2.md); path efficiency of successful "
         "episodes, path length / start-goal distance (results/table3.md); the seven-world "
         "validation mean, val-fast, and the difference to ACR-TD3 on the seven-world mean paired "
-        "by seed (results/val-seven.md). Paper: ACR-TD3 99.00 / 98.00 / 96.67 %."
+        "by seed (results/val-seven.md); the timed runs' from the same files under results/sixty/. "
+        "Paper: ACR-TD3 99.00 / 98.00 / 96.67 %."
     )
-    for suffix, what, seven_heading in BUDGETS:
+    for suffix, what, seven_heading, tables in BUDGETS:
         reference = RECIPE + suffix
+        # The timed runs' tables are written only once a timed run is archived.
+        required = not tables
+        tables = os.path.join(root, tables)
+        success = rows(section(f"{tables}/table2.md", "Table 2.", required))
         if reference not in success:
             continue
+        path = rows(section(f"{tables}/test-path/table2.md", "Table 2.", required))
+        efficiency = rows(section(f"{tables}/table3.md", "Path efficiency", required))
         seven = rows(section(f"{root}/val-seven.md", seven_heading, required=False))
         print(f"\n## At {what}\n")
         print(

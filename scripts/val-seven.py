@@ -18,7 +18,10 @@ fourth compares every algorithm there with ACR-TD3 there (the headline's compari
 recipe moved to 2.4M, configs/nav.toml), and a fifth each algorithm at 2.4M
 with itself at 1.2M. A sixth judges AGAINST_ROUND_18 (round 19: a less pessimistic target) against
 round 18's runs, on success and on path efficiency (the seven-world mean of each world's mean
-over its successful episodes; lower is more direct), paired by seed.
+over its successful episodes; lower is more direct), paired by seed. Last, the timed runs of
+`acrnav run` (results/runs/sixty/, `./scripts/nav-experiments.sh sixty`): every algorithm at two
+hours against ACR-TD3 at two hours (the verdict of items 29-34), and ACR-TD3's timed arms against
+the hour of `./scripts/main.sh` (item 27: two hours against one).
 
     python3 scripts/val-seven.py [results/runs] > results/val-seven.md
 """
@@ -37,6 +40,12 @@ DOUBLED_SUFFIX = " budget-2400k"
 # The headings of the per-budget tables (scripts/headline.py finds them by these).
 BUDGET_TITLE = "At 1.2M steps (the recipe of rounds 14-16)"
 DOUBLED_TITLE = "At 2.4M steps (the recipe since round 17)"
+# The timed runs' labels (`acrnav run`, results/runs/sixty/): the hour of `./scripts/main.sh`
+# (configs/nav-hour.toml) and two hours of it (configs/ablations/nav-sixty-4800k.toml), and the
+# heading of the two hours' table.
+HOUR_SUFFIX = " main.sh-60min-updates-0.125"
+TWO_HOURS_SUFFIX = " main.sh-120min-updates-0.125"
+TWO_HOURS_TITLE = "The timed runs at two hours (acrnav run, 4.8M steps or 120 minutes)"
 # Recipes judged against the recipe at its 1.2M budget, not against 600k (results/navigation.md):
 # the 1.2M budget's update count on 600k steps (round 15: updates or data), and twice the budget.
 AGAINST_BUDGET = ["ACR-TD3 updates-0.5", "ACR-TD3 budget-2400k", "ACR-TD3 2400k-updates-0.125"]
@@ -165,10 +174,11 @@ def ablation_table(runs, reference, labels, heading, text, paths=False):
         path_table(runs, reference, [reference] + against)
 
 
-def main():
-    root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
-    runs = {}  # label -> {seed: (seven, six, worlds, run, seven-world path efficiency)}
-    for d in sorted(glob.glob(f"{root}/nav/*/") + glob.glob(f"{root}/ablations/*/")):
+def collect(root, dirs):
+    """label -> {seed: (seven, six, worlds, run, seven-world path efficiency)} of the run
+    directories `dirs` under `root` that have eval/val and eval/val-cross with all seven worlds."""
+    runs = {}
+    for d in sorted(dirs):
         try:
             label, seed, val, val_path = load(d + "eval/val/eval.json")
             _, _, cross, cross_path = load(d + "eval/val-cross/eval.json")
@@ -182,6 +192,46 @@ def main():
         path = statistics.mean(dict(val_path, **cross_path).values())
         run = d.removeprefix(root + "/").rstrip("/")
         runs.setdefault(label, {})[seed] = (seven, six, worlds, run, path)
+    return runs
+
+
+def runs_line(runs, order):
+    """The archived run directories of each label of `order`, as one line."""
+    return "Runs: " + "; ".join(
+        f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
+    ) + "."
+
+
+def timed_tables(root):
+    """The timed runs of `acrnav run` (results/runs/sixty/, `./scripts/nav-experiments.sh sixty`):
+    every algorithm at two hours against ACR-TD3 at two hours, and the hour's one-field arms
+    (two hours, three-step returns, bf16) against the hour, success and path efficiency."""
+    timed = collect(root, glob.glob(f"{root}/sixty/*/"))
+    hour, two_hours = RECIPE + HOUR_SUFFIX, RECIPE + TWO_HOURS_SUFFIX
+    if hour not in timed and two_hours not in timed:
+        return
+    order = [l for l in (hour, two_hours) if l in timed] + sorted(
+        l for l in timed if l not in (hour, two_hours))
+    budget_table(timed, order, TWO_HOURS_SUFFIX, TWO_HOURS_TITLE,
+                 "ACR-TD3's two hours of `./scripts/main.sh --config "
+                 "configs/ablations/nav-sixty-4800k.toml --minutes 120` (4.8M steps or the clock, "
+                 "whichever ends first; results/sixty/budget.md says which)")
+    ablation_table(
+        timed, hour, [l for l in order if l != hour and l.startswith(RECIPE + " ")],
+        "The hour's arms",
+        "ACR-TD3 timed runs judged against the hour (`./scripts/main.sh`, configs/nav-hour.toml): "
+        "`main.sh-120min-updates-0.125` two hours of the same recipe (item 27: adopted for the "
+        "two-hour arm if the paired CI lies above zero), `main.sh-60min` the hour at 0.25 updates "
+        "per step (item 19, the default before item 21), `-n-step-3` three-step returns (item "
+        "22), `-bf16` bf16 products (item 26); one seed is no verdict.",
+        paths=True,
+    )
+    print("\n" + runs_line(timed, order))
+
+
+def main():
+    root = sys.argv[1] if len(sys.argv) > 1 else "results/runs"
+    runs = collect(root, glob.glob(f"{root}/nav/*/") + glob.glob(f"{root}/ablations/*/"))
     if RECIPE not in runs:
         sys.exit(f"no runs labelled {RECIPE} with eval/val and eval/val-cross under {root}")
     print("# The seven-world validation mean\n")
@@ -250,10 +300,9 @@ def main():
             if i:
                 print()
             table(runs, base, [base, label])
-    print("\nRuns: " + "; ".join(
-        f"{label}: " + ", ".join(runs[label][s][3] for s in sorted(runs[label])) for label in order
-    ) + ".\n")
-    print(f"Made by: `python3 scripts/val-seven.py {root}`")
+    print("\n" + runs_line(runs, order))
+    timed_tables(root)
+    print(f"\nMade by: `python3 scripts/val-seven.py {root}`")
 
 
 if __name__ == "__main__":
