@@ -40,6 +40,10 @@ DOUBLED_SUFFIX = " budget-2400k"
 # The headings of the per-budget tables (scripts/headline.py finds them by these).
 BUDGET_TITLE = "At 1.2M steps (the recipe of rounds 14-16)"
 DOUBLED_TITLE = "At 2.4M steps (the recipe since round 17)"
+# Item 35: the ACR terms one at a time off, at 600k in bf16, against the bf16 recipe retrained at
+# the same commit beside them.
+BF16_REF = "ACR-TD3 bf16-ref"
+AGAINST_BF16_REF = ["ACR-TD3 bf16-no-obstacle"]
 # The timed runs' labels (`acrnav run`, results/runs/sixty/): the hour of `./scripts/main.sh`
 # (configs/nav-hour.toml) and two hours of it (configs/ablations/nav-sixty-4800k.toml), and the
 # heading of the two hours' table.
@@ -281,6 +285,14 @@ def main():
         "efficiency's paired CI lies below zero and the success's paired CI has its lower end "
         "above -1.5 points). `2400k-updates-0.125-target-noise-0.1`: round 18's runs with "
         "TD3's target smoothing at 0.1 instead of 0.2 (round 20, the same rule).",
+        paths=True,
+    )
+    ablation_table(
+        runs, BF16_REF, AGAINST_BF16_REF, "The ACR terms one at a time, at 600k in bf16",
+        "`bf16-no-obstacle`: configs/ablations/nav-bf16.toml with the obstacle-distance term "
+        "(eq. 5) off, trained side by side with its reference per seed (item 35: eq. 5 helps "
+        "success if the paired CI lies below zero, costs path length if the path efficiency's "
+        "lies below zero).",
         paths=True,
     )
     # ACR-TD3's own is the budget ablations' table above.
