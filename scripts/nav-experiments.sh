@@ -396,6 +396,9 @@ PY
       "$bin" report --kind test --out results/sixty \
         --note "The 60-minute target: acrnav run (./scripts/main.sh's distributed run, 2 shm actors) stopped after 60 minutes of wall clock (a label's main.sh-120min: 120 minutes) on the otherwise idle 2-core machine (results/runs/sixty/*/run.json: config, seed, minutes, commit, CPU; results/sixty/budget.md). Fixed sets of 500 episodes, eval seed 1000." \
         $r/sixty/*/eval/test
+      "$bin" report --kind test --out results/sixty/test-path \
+        --note "The timed runs (results/sixty/) on Env1-3 with goals clear of every mover's whole path (--mover-clearance path)." \
+        $r/sixty/*/eval/test-path
       python3 - $r/sixty/*/ > results/sixty/budget.md <<'PY'
 import json, sys
 print("# The timed runs: what each reached\n")

@@ -448,13 +448,17 @@ type Field = (
     fn(&mut TrainConfig, f64),
 );
 
-/// Rounds 19 and 20 (`configs/ablations/nav-budget-2400k-utd0125-target075.toml`, `-tnoise01`)
-/// are round 18's half-updates ablation with one field changed each (`agent.target_min_weight`
-/// 1 -> 0.75, `agent.target_noise` 0.2 -> 0.1), nothing else: an edit to one file alone fails.
+/// The one-field ablations are their base config with that field changed, nothing else: rounds 19
+/// and 20 (`configs/ablations/nav-budget-2400k-utd0125-target075.toml`, `-tnoise01`) are round
+/// 18's half-updates ablation with `agent.target_min_weight` 1 -> 0.75 and `agent.target_noise`
+/// 0.2 -> 0.1; item 35 (`nav-bf16-no-obstacle.toml`) is the bf16 recipe at 600k with the
+/// obstacle-distance term (eq. 5) off. An edit to one file alone fails here.
 #[test]
-fn the_target_ablations_are_round_18s_with_one_field_changed() {
-    let cases: [(&str, Field, f64, f64); 2] = [
+fn the_one_field_ablations_are_their_base_with_that_field_changed() {
+    let round_18 = "nav-budget-2400k-utd0125.toml";
+    let cases: [(&str, &str, Field, f64, f64); 3] = [
         (
+            round_18,
             "nav-budget-2400k-utd0125-target075.toml",
             (
                 "agent.target_min_weight",
@@ -465,6 +469,7 @@ fn the_target_ablations_are_round_18s_with_one_field_changed() {
             0.75,
         ),
         (
+            round_18,
             "nav-budget-2400k-utd0125-tnoise01.toml",
             (
                 "agent.target_noise",
@@ -474,16 +479,27 @@ fn the_target_ablations_are_round_18s_with_one_field_changed() {
             0.2,
             0.1,
         ),
+        (
+            "nav-bf16.toml",
+            "nav-bf16-no-obstacle.toml",
+            (
+                "agent.acr.obstacle_coef",
+                |c| c.agent.acr.obstacle_coef,
+                |c, v| c.agent.acr.obstacle_coef = v,
+            ),
+            1.0,
+            0.0,
+        ),
     ];
-    let (_, round_18) = the_recipe_and("configs/ablations/nav-budget-2400k-utd0125.toml");
-    for (ablation, (field, get, put), base, value) in cases {
+    for (base_file, ablation, (field, get, put), base, value) in cases {
+        let (_, reference) = the_recipe_and(&format!("configs/ablations/{base_file}"));
         let (_, mut other) = the_recipe_and(&format!("configs/ablations/{ablation}"));
-        assert_eq!(get(&round_18), base, "{field} in round 18's config");
+        assert_eq!(get(&reference), base, "{field} in {base_file}");
         assert_eq!(get(&other), value, "{field} in {ablation}");
         put(&mut other, base);
         assert_eq!(
-            other, round_18,
-            "{ablation} differs from nav-budget-2400k-utd0125.toml beyond {field}"
+            other, reference,
+            "{ablation} differs from {base_file} beyond {field}"
         );
     }
 }
