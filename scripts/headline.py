@@ -13,10 +13,9 @@ so that the headline of results/navigation.md and README.md is read, not retyped
   results/val-seven.md (the table of that budget, "every algorithm against ACR-TD3 ...").
 
 The timed two hours of `acrnav run` read the same files under results/sixty/ (the archive's
-`sixty` runs); their Env3 with goals off the movers' paths shows "-" until results/sixty/test-path/
-is written.
+`sixty` runs, written by the same `tables` step); a missing one of those shows "-".
 
-A budget gets a table once ACR-TD3 has a row in results/table2.md at it. A baseline without runs
+A budget gets a table once ACR-TD3 has a row in its table2.md at it. A baseline without runs
 at that budget, or without its val-seven row yet, shows "-" in the missing columns.
 
 Layout: `section()` cuts one `## ` section of a markdown file, `rows()` reads its table into
@@ -107,11 +106,11 @@ def main():
         "by seed (results/val-seven.md); the timed runs' from the same files under results/sixty/. "
         "Paper: ACR-TD3 99.00 / 98.00 / 96.67 %."
     )
-    for suffix, what, seven_heading, tables in BUDGETS:
+    for suffix, what, seven_heading, subdir in BUDGETS:
         reference = RECIPE + suffix
         # The timed runs' tables are written only once a timed run is archived.
-        required = not tables
-        tables = os.path.join(root, tables)
+        required = not subdir
+        tables = os.path.join(root, subdir)
         success = rows(section(f"{tables}/table2.md", "Table 2.", required))
         if reference not in success:
             continue
