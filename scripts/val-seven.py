@@ -43,7 +43,7 @@ DOUBLED_TITLE = "At 2.4M steps (the recipe since round 17)"
 # Item 35: the ACR terms one at a time off, at 600k in bf16, against the bf16 recipe retrained at
 # the same commit beside them.
 BF16_REF = "ACR-TD3 bf16-ref"
-AGAINST_BF16_REF = ["ACR-TD3 bf16-no-obstacle"]
+AGAINST_BF16_REF = ["ACR-TD3 bf16-no-obstacle", "ACR-TD3 bf16-no-smooth"]
 # The timed runs' labels (`acrnav run`, results/runs/sixty/): the hour of `./scripts/main.sh`
 # (configs/nav-hour.toml) and two hours of it (configs/ablations/nav-sixty-4800k.toml), and the
 # heading of the two hours' table.
@@ -292,7 +292,8 @@ def main():
         "`bf16-no-obstacle`: configs/ablations/nav-bf16.toml with the obstacle-distance term "
         "(eq. 5) off, trained side by side with its reference per seed (item 35: eq. 5 helps "
         "success if the paired CI lies below zero, costs path length if the path efficiency's "
-        "lies below zero).",
+        "lies below zero). `bf16-no-smooth`: the smoothing term (eq. 4) off, by the same rule "
+        "against the same reference (item 38).",
         paths=True,
     )
     # ACR-TD3's own is the budget ablations' table above.

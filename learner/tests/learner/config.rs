@@ -451,12 +451,13 @@ type Field = (
 /// The one-field ablations are their base config with that field changed, nothing else: rounds 19
 /// and 20 (`configs/ablations/nav-budget-2400k-utd0125-target075.toml`, `-tnoise01`) are round
 /// 18's half-updates ablation with `agent.target_min_weight` 1 -> 0.75 and `agent.target_noise`
-/// 0.2 -> 0.1; item 35 (`nav-bf16-no-obstacle.toml`) is the bf16 recipe at 600k with the
-/// obstacle-distance term (eq. 5) off. An edit to one file alone fails here.
+/// 0.2 -> 0.1; items 35 and 38 (`nav-bf16-no-obstacle.toml`, `-no-smooth`) are the bf16 recipe
+/// at 600k with the obstacle-distance term (eq. 5) and the smoothing term (eq. 4) off. An edit to
+/// one file alone fails here.
 #[test]
 fn the_one_field_ablations_are_their_base_with_that_field_changed() {
     let round_18 = "nav-budget-2400k-utd0125.toml";
-    let cases: [(&str, &str, Field, f64, f64); 3] = [
+    let cases: [(&str, &str, Field, f64, f64); 4] = [
         (
             round_18,
             "nav-budget-2400k-utd0125-target075.toml",
@@ -488,6 +489,17 @@ fn the_one_field_ablations_are_their_base_with_that_field_changed() {
                 |c, v| c.agent.acr.obstacle_coef = v,
             ),
             1.0,
+            0.0,
+        ),
+        (
+            "nav-bf16.toml",
+            "nav-bf16-no-smooth.toml",
+            (
+                "agent.acr.smooth_coef",
+                |c| c.agent.acr.smooth_coef,
+                |c, v| c.agent.acr.smooth_coef = v,
+            ),
+            0.03,
             0.0,
         ),
     ];
