@@ -104,15 +104,18 @@ class Run:
 
     def end(self):
         """A clean stop (SIGINT to the group after a resume); killed after a minute."""
-        if not self.alive():
-            return self.proc.returncode
-        self.signal(signal.SIGCONT)
-        self.signal(signal.SIGINT)
         try:
-            return self.proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            self.signal(signal.SIGKILL)
-            return self.proc.wait()
+            if not self.alive():
+                return self.proc.returncode
+            self.signal(signal.SIGCONT)
+            self.signal(signal.SIGINT)
+            try:
+                return self.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                return self.proc.wait()
+        finally:
+            self.log.close()
 
 
 def bench(args, k):
